@@ -1,0 +1,1 @@
+"""The pybullet world: buildings, robot, pedestrians, cameras and the Gymnasium environments."""

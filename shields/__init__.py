@@ -1,0 +1,1 @@
+"""Safety shields that wrap a Gymnasium environment."""
