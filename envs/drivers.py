@@ -1,0 +1,115 @@
+"""Scripted teleoperators: privileged drivers that read the world's map, pose and people.
+
+They stand in for a person with a joypad, for data generation, demos and shield evaluation.
+Each driver is called as ``driver(env) -> action`` ([v m/s, omega rad/s], float32) on a
+:class:`~vunet_gym.envs.world_env.WorldEnv` (or any wrapper of one) and owns its random
+generator, so it never touches the env's ``np_random``.
+
+Styles:
+- ``careful``: heads for the goal along the freest direction, slows down near obstacles.
+- ``reckless``: drives at full speed toward the nearest obstacle, drop-off or person.
+- ``noisy``: ``careful`` plus joypad noise and occasional random jolts.
+- ``joypad``: GS2-like human driving: switches between cruising, turning, stopping, reversing a
+  little and approaching things (which sometimes ends in a collision or a fall).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from vunet_gym.envs import robot as rb
+from vunet_gym.envs.crowd import PERSON_RADIUS
+
+STYLES = ("careful", "reckless", "noisy", "joypad")
+_ANGLES = np.radians(np.arange(-90, 91, 15))
+_RANGE = 3.0
+_STEP = 0.05
+
+
+def free_distances(env, angles: np.ndarray = _ANGLES) -> np.ndarray:
+    """Free driving distance (m, up to 3 m) along each robot-frame ``angle`` (rad, left > 0)."""
+    world = env.unwrapped
+    x, y, yaw = world._pose
+    r = np.arange(_STEP, _RANGE + 1e-9, _STEP)
+    heading = yaw + angles
+    px = x + np.cos(heading)[:, None] * r[None]
+    py = y + np.sin(heading)[:, None] * r[None]
+    pts = np.stack([px, py], axis=-1).reshape(-1, 2)
+    blocked = world.plan.free_clearance(pts) < rb.RADIUS + 0.03
+    people = world._people_xy()
+    if len(people):
+        d = np.linalg.norm(pts[:, None] - people[None], axis=-1).min(axis=1)
+        blocked |= d < rb.RADIUS + PERSON_RADIUS + 0.1
+    blocked = blocked.reshape(len(angles), len(r))
+    first = np.where(blocked.any(axis=1), blocked.argmax(axis=1), len(r))
+    return first * _STEP
+
+
+def _goal_bearing(env) -> float:
+    world = env.unwrapped
+    d = world.goal - world._pose[:2]
+    b = np.arctan2(d[1], d[0]) - world._pose[2]
+    return float(np.arctan2(np.sin(b), np.cos(b)))
+
+
+class Driver:
+    """A scripted teleoperator of one ``style`` (see module docstring), seeded."""
+
+    def __init__(self, style: str = "careful", seed: int = 0) -> None:
+        if style not in STYLES:
+            raise ValueError(f"style must be one of {STYLES}, got {style!r}")
+        self.style = style
+        self.rng = np.random.default_rng(seed)
+        self._mode, self._mode_left, self._turn = "cruise", 0, 0.0
+
+    def __call__(self, env) -> np.ndarray:
+        act = getattr(self, f"_{self.style}")(env)
+        return np.clip(act, [-rb.V_MAX, -rb.W_MAX], [rb.V_MAX, rb.W_MAX]).astype(np.float32)
+
+    def _careful(self, env) -> np.ndarray:
+        free = free_distances(env)
+        goal = _goal_bearing(env)
+        score = np.minimum(free, 2.0) - 0.8 * np.abs(_ANGLES - np.clip(goal, -1.6, 1.6))
+        best = _ANGLES[int(np.argmax(score))]
+        ahead = free[len(_ANGLES) // 2]
+        if ahead < 0.35:
+            return np.array([0.0, np.sign(best or 1.0) * rb.W_MAX])
+        v = rb.V_MAX * float(np.clip((ahead - 0.3) / 1.2, 0.0, 1.0)) * (abs(best) < 1.0)
+        return np.array([v, 1.5 * best])
+
+    def _reckless(self, env) -> np.ndarray:
+        free = free_distances(env)
+        target = _ANGLES[int(np.argmin(free + 0.3 * np.abs(_ANGLES)))]
+        return np.array([rb.V_MAX, 2.0 * target])
+
+    def _noisy(self, env) -> np.ndarray:
+        act = self._careful(env) + self.rng.normal(0.0, [0.05, 0.15])
+        if self.rng.random() < 0.05:
+            act = act + self.rng.uniform([-0.3, -1.0], [0.3, 1.0])
+        return act
+
+    def _joypad(self, env) -> np.ndarray:
+        if self._mode_left <= 0:
+            modes = ("cruise", "turn", "stop", "reverse", "approach")
+            self._mode = str(self.rng.choice(modes, p=[0.45, 0.2, 0.08, 0.07, 0.2]))
+            self._mode_left = int(self.rng.integers(3, 15))
+            self._turn = float(self.rng.choice([-1, 1]) * self.rng.uniform(0.3, 1.0))
+            self._speed = float(self.rng.uniform(0.2, rb.V_MAX))
+        self._mode_left -= 1
+        noise = self.rng.normal(0.0, [0.02, 0.05])
+        if self._mode == "turn":
+            return np.array([self.rng.uniform(0.0, 0.15), self._turn]) + noise
+        if self._mode == "stop":
+            return np.zeros(2)
+        if self._mode == "reverse":
+            return np.array([-0.15, 0.2 * self._turn]) + noise
+        if self._mode == "approach":
+            free = free_distances(env)
+            target = _ANGLES[int(np.argmin(free + 0.5 * np.abs(_ANGLES)))]
+            if free.min() < 0.25 and self.rng.random() < 0.5:
+                self._mode_left = 0  # a person would often stop just before hitting it
+                return np.zeros(2)
+            return np.array([self._speed, 1.5 * target]) + noise
+        free = free_distances(env)
+        best = _ANGLES[int(np.argmax(np.minimum(free, 2.0) - 0.3 * np.abs(_ANGLES)))]
+        v = self._speed * float(np.clip(free[len(_ANGLES) // 2] / 0.8, 0.0, 1.0))
+        return np.array([v, 1.2 * best]) + noise

@@ -1,0 +1,102 @@
+"""A Turtlebot2 / Kobuki-like differential-drive robot built from primitives.
+
+The body is a cylinder (radius 0.176 m) up to the camera mast, two driven wheels (radius 0.035 m,
+separation 0.230 m) on revolute joints under velocity control, and two frictionless casters. It
+has no visual shapes, so the robot never occludes its own camera; the top-down map draws it.
+Base frame: origin at the wheel axle centre, x forward, y left, z up.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pybullet as p
+
+RADIUS = 0.176
+WHEEL_SEPARATION = 0.230
+WHEEL_RADIUS = 0.035
+CAMERA_HEIGHT = 0.46
+V_MAX = 0.5
+W_MAX = 1.0
+_BODY_BOTTOM, _BODY_TOP = 0.015, 0.42
+_CASTER_R = 0.012
+_WHEEL_TORQUE = 2.0  # N m per wheel
+
+
+def wheel_speeds(v: float, omega: float) -> tuple[float, float]:
+    """(left, right) wheel angular velocities in rad/s for a twist (m/s, rad/s)."""
+    half = omega * WHEEL_SEPARATION / 2
+    return (v - half) / WHEEL_RADIUS, (v + half) / WHEEL_RADIUS
+
+
+class Turtlebot:
+    """The robot in one pybullet client; ``pose()`` is (x, y, yaw) on the floor plane."""
+
+    def __init__(self, client: int, x: float, y: float, yaw: float) -> None:
+        self.client = client
+        height = _BODY_TOP - _BODY_BOTTOM
+        body_z = (_BODY_BOTTOM + _BODY_TOP) / 2 - WHEEL_RADIUS
+        caster_z = _CASTER_R - WHEEL_RADIUS
+        base = p.createCollisionShapeArray(
+            [p.GEOM_CYLINDER, p.GEOM_SPHERE, p.GEOM_SPHERE],
+            radii=[RADIUS, _CASTER_R, _CASTER_R],
+            lengths=[height, 0.0, 0.0],
+            collisionFramePositions=[[0, 0, body_z], [0.13, 0, caster_z], [-0.13, 0, caster_z]],
+            physicsClientId=client,
+        )
+        wheel = p.createCollisionShape(p.GEOM_CYLINDER, radius=WHEEL_RADIUS, height=0.02,
+                                       physicsClientId=client)
+        axle = p.getQuaternionFromEuler((np.pi / 2, 0.0, 0.0))
+        self.body = p.createMultiBody(
+            baseMass=5.0, baseCollisionShapeIndex=base, baseVisualShapeIndex=-1,
+            basePosition=(x, y, WHEEL_RADIUS),
+            baseOrientation=p.getQuaternionFromEuler((0, 0, yaw)),
+            linkMasses=[0.2, 0.2], linkCollisionShapeIndices=[wheel, wheel],
+            linkVisualShapeIndices=[-1, -1],
+            linkPositions=[[0, WHEEL_SEPARATION / 2, 0], [0, -WHEEL_SEPARATION / 2, 0]],
+            linkOrientations=[axle, axle], linkInertialFramePositions=[[0, 0, 0]] * 2,
+            linkInertialFrameOrientations=[[0, 0, 0, 1]] * 2, linkParentIndices=[0, 0],
+            linkJointTypes=[p.JOINT_REVOLUTE] * 2, linkJointAxis=[[0, 0, 1]] * 2,
+            physicsClientId=client,
+        )
+        p.changeDynamics(self.body, -1, lateralFriction=0.0, spinningFriction=0.0,
+                         rollingFriction=0.0, physicsClientId=client)
+        for link in (0, 1):
+            p.changeDynamics(self.body, link, lateralFriction=1.0, physicsClientId=client)
+        self.set_twist(0.0, 0.0)
+
+    def reset_pose(self, x: float, y: float, yaw: float) -> None:
+        """Teleport the robot to (x, y, yaw) at rest."""
+        orn = p.getQuaternionFromEuler((0.0, 0.0, yaw))
+        p.resetBasePositionAndOrientation(self.body, (x, y, WHEEL_RADIUS), orn,
+                                          physicsClientId=self.client)
+        p.resetBaseVelocity(self.body, (0, 0, 0), (0, 0, 0), physicsClientId=self.client)
+        for link in (0, 1):
+            p.resetJointState(self.body, link, 0.0, 0.0, physicsClientId=self.client)
+        self.set_twist(0.0, 0.0)
+
+    def set_twist(self, v: float, omega: float) -> None:
+        """Command wheel velocities for the twist (v m/s forward, omega rad/s counter-clockwise).
+
+        The wheel joints spin about their local z, which the axle rotation maps to world -y for
+        the left wheel's frame, hence the sign flip.
+        """
+        left, right = wheel_speeds(v, omega)
+        p.setJointMotorControlArray(self.body, [0, 1], p.VELOCITY_CONTROL,
+                                    targetVelocities=[-left, -right],
+                                    forces=[_WHEEL_TORQUE] * 2, physicsClientId=self.client)
+
+    def pose(self) -> np.ndarray:
+        """(3,) [x m, y m, yaw rad] of the base on the floor plane."""
+        pos, orn = p.getBasePositionAndOrientation(self.body, physicsClientId=self.client)
+        yaw = p.getEulerFromQuaternion(orn)[2]
+        return np.array([pos[0], pos[1], yaw])
+
+    def camera_pose(self) -> tuple[tuple[float, float, float], float]:
+        """Camera position (x, y, z) in metres and heading yaw in rad."""
+        x, y, yaw = self.pose()
+        return (float(x), float(y), CAMERA_HEIGHT), float(yaw)
+
+    def touching(self, bodies: set[int]) -> bool:
+        """True if the robot is in contact with any body in ``bodies``."""
+        contacts = p.getContactPoints(bodyA=self.body, physicsClientId=self.client)
+        return any(c[2] in bodies for c in contacts)

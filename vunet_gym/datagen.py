@@ -1,0 +1,243 @@
+"""Synthetic GO-Stanford-style data sets: generation, resumable and deterministic.
+
+Kinds (each a sequence of frames at the 1/3 s control period):
+- ``gs2``: the robot moves through static buildings, driven by the joypad-like scripted driver
+  (cruise, turn, stop, reverse a little, approach things; some episodes end in a collision or a
+  fall, so untraversable frames exist);
+- ``gs3``: the robot stands still at a point while people walk past (one point per episode);
+- ``gs3-moving``: the robot moves among walking people (test data, as in the paper);
+- ``ped``: people keep crossing the robot's path (the paper's "Ped. DS").
+
+Storage: one HDF5 file per episode, ``DIR/<kind>/<kind>_<index>.h5``, with datasets ``images``
+(T,128,128,3) uint8, ``twist`` (T,2) commanded [v, omega] executed from frame t to t+1,
+``odom_twist`` (T,2) measured over the same interval, ``pose`` (T,3) [x, y, yaw], ``traversable``
+(T,) bool, ``collision`` / ``fall`` (T,) bool (True on the frame at which the robot is in
+collision / over a drop-off; the episode ends there, and that last frame's twists are 0),
+optionally ``depth`` (T,60,80) float16 metres; attributes ``building``, ``split``, ``kind``,
+``dt``, ``seed``, ``index``. Files are written to a temporary name and renamed, so a killed run
+leaves only whole files; a rerun skips finished episodes. ``DIR/manifest.json`` lists them all.
+
+Splits are by building: the building pool of a run (``--buildings`` seeds derived from
+``--seed``) is permuted and cut 70 / 15 / 15 into train / val / test, so every kind generated
+with the same seed shares the same held-out buildings.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import multiprocessing as mp
+import os
+import time
+from dataclasses import asdict, dataclass
+
+import h5py
+import numpy as np
+from tqdm import tqdm
+
+KINDS = ("gs2", "gs3", "gs3-moving", "ped")
+SPLITS = ("train", "val", "test")
+_ENV = {"gs2": "Static", "gs3": "Pedestrians", "gs3-moving": "Pedestrians", "ped": "Crossing"}
+_DRIVER = {"gs2": "joypad", "gs3": None, "gs3-moving": "joypad", "ped": "noisy"}
+
+
+@dataclass(frozen=True)
+class GenConfig:
+    """One generation run; the same config always produces byte-identical images."""
+
+    kind: str
+    out: str
+    episodes: int
+    steps: int = 100
+    seed: int = 0
+    buildings: int = 40
+    depth: bool = False
+
+    def __post_init__(self) -> None:
+        if self.kind not in KINDS:
+            raise ValueError(f"kind must be one of {KINDS}, got {self.kind!r}")
+        for name in ("episodes", "steps", "buildings"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+
+
+def building_splits(seed: int, buildings: int) -> dict[int, str]:
+    """{building seed: split} for the pool of ``buildings`` buildings of run ``seed``."""
+    pool = 1000 * seed + np.arange(buildings)
+    order = np.random.default_rng(seed).permutation(buildings)
+    n_train, n_val = round(0.7 * buildings), round(0.15 * buildings)
+    split = {}
+    for rank, i in enumerate(order):
+        split[int(pool[i])] = "train" if rank < n_train else "val" if rank < n_train + n_val \
+            else "test"
+    return split
+
+
+def _episode_seed(cfg: GenConfig, index: int) -> int:
+    text = f"{cfg.seed}-{cfg.kind}-{index}".encode()
+    return int.from_bytes(hashlib.sha256(text).digest()[:4], "little")
+
+
+def episode_path(cfg: GenConfig, index: int) -> str:
+    return os.path.join(cfg.out, cfg.kind, f"{cfg.kind}_{index:05d}.h5")
+
+
+def _make_env(cfg: GenConfig):
+    from vunet_gym.envs.world_env import CrossingEnv, PedestriansEnv, StaticEnv
+
+    cls = {"Static": StaticEnv, "Pedestrians": PedestriansEnv, "Crossing": CrossingEnv}
+    return cls[_ENV[cfg.kind]](depth=cfg.depth)
+
+
+_worker_env: dict = {}
+
+
+def record_episode(cfg: GenConfig, index: int) -> dict:
+    """Generate episode ``index`` of ``cfg`` and write its HDF5 file atomically."""
+    from vunet_gym.envs.drivers import Driver
+
+    env = _worker_env.get(cfg)
+    if env is None:
+        env = _worker_env[cfg] = _make_env(cfg)
+    splits = building_splits(cfg.seed, cfg.buildings)
+    pool = sorted(splits)
+    building = pool[index % len(pool)]
+    seed = _episode_seed(cfg, index)
+    obs, info = env.reset(seed=seed, options={"building": building})
+    style = _DRIVER[cfg.kind]
+    driver = Driver(style, seed=seed) if style else None
+    frames: dict[str, list] = {k: [] for k in ("images", "twist", "odom_twist", "pose",
+                                               "traversable", "collision", "fall", "depth")}
+    for t in range(cfg.steps):
+        frames["images"].append(obs["image"])
+        if cfg.depth:
+            frames["depth"].append(obs["depth"].astype(np.float16))
+        frames["pose"].append(info["pose"])
+        frames["traversable"].append(info["traversable"])
+        frames["collision"].append(info["collision"])
+        frames["fall"].append(info["fall"])
+        ended = info["collision"] or info["fall"] or t == cfg.steps - 1
+        if ended:
+            frames["twist"].append(np.zeros(2, np.float32))
+            frames["odom_twist"].append(np.zeros(2, np.float32))
+            break
+        action = driver(env) if driver else np.zeros(2, np.float32)
+        obs, _, terminated, _, info = env.step(action)
+        frames["twist"].append(info["twist_cmd"])
+        frames["odom_twist"].append(info["odom_twist"])
+        if terminated and not (info["collision"] or info["fall"]):  # reached the goal: new one
+            env.unwrapped.goal = env.unwrapped._sample_goal(info["pose"][:2])
+    path = episode_path(cfg, index)
+    _write_episode(path, frames, {"building": building, "split": splits[building],
+                                  "kind": cfg.kind, "dt": env.unwrapped.dt, "seed": seed,
+                                  "index": index})
+    return {"file": os.path.relpath(path, cfg.out), "building": building,
+            "split": splits[building], "kind": cfg.kind, "frames": len(frames["images"]),
+            "collision": bool(any(frames["collision"])), "fall": bool(any(frames["fall"]))}
+
+
+def _write_episode(path: str, frames: dict[str, list], attrs: dict) -> None:
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    tmp = f"{path}.{os.getpid()}.tmp"
+    dtypes = {"images": np.uint8, "twist": np.float32, "odom_twist": np.float32,
+              "pose": np.float32, "traversable": bool, "collision": bool, "fall": bool,
+              "depth": np.float16}
+    with h5py.File(tmp, "w") as f:
+        for key, values in frames.items():
+            if not values:
+                continue
+            data = np.asarray(values, dtypes[key])
+            if key in ("images", "depth"):
+                chunks = (min(16, len(data)),) + data.shape[1:]
+                f.create_dataset(key, data=data, chunks=chunks, compression="gzip",
+                                 compression_opts=4, shuffle=True)
+            else:
+                f.create_dataset(key, data=data)
+        f.attrs.update(attrs)
+    os.replace(tmp, path)
+
+
+def read_episode_attrs(path: str) -> dict:
+    """Summary of a finished episode file; raises ``OSError`` naming the file if unreadable."""
+    try:
+        with h5py.File(path, "r") as f:
+            n = f["images"].shape[0]
+            for key in ("twist", "odom_twist", "pose", "traversable", "collision", "fall"):
+                if f[key].shape[0] != n:
+                    raise OSError(f"dataset {key!r} has {f[key].shape[0]} frames, images {n}")
+            return {"building": int(f.attrs["building"]), "split": str(f.attrs["split"]),
+                    "kind": str(f.attrs["kind"]), "frames": int(n),
+                    "collision": bool(f["collision"][:].any()), "fall": bool(f["fall"][:].any())}
+    except (OSError, KeyError) as err:
+        raise OSError(f"episode file {path} is missing or corrupt: {err}") from err
+
+
+def _run_one(args: tuple[GenConfig, int]) -> dict:
+    return record_episode(*args)
+
+
+def write_manifest(root: str) -> dict:
+    """Scan every episode file under ``root`` and write ``root/manifest.json`` atomically."""
+    episodes = []
+    for kind in sorted(os.listdir(root)):
+        folder = os.path.join(root, kind)
+        if not os.path.isdir(folder):
+            continue
+        for name in sorted(os.listdir(folder)):
+            if name.endswith(".h5"):
+                info = read_episode_attrs(os.path.join(folder, name))
+                episodes.append({"file": f"{kind}/{name}", **info})
+    manifest = {"format": "vunet-gym/1", "episodes": episodes}
+    tmp = os.path.join(root, "manifest.json.tmp")
+    with open(tmp, "w") as f:
+        json.dump(manifest, f, indent=1)
+    os.replace(tmp, os.path.join(root, "manifest.json"))
+    return manifest
+
+
+def generate(cfg: GenConfig, workers: int = 1, progress: bool = True) -> dict:
+    """Generate every missing episode of ``cfg`` with ``workers`` processes; returns a summary.
+
+    Finished, readable episode files are skipped (resume); unreadable ones are regenerated.
+    """
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
+    os.makedirs(os.path.join(cfg.out, cfg.kind), exist_ok=True)
+    todo = []
+    for i in range(cfg.episodes):
+        path = episode_path(cfg, i)
+        if os.path.exists(path):
+            try:
+                read_episode_attrs(path)
+                continue
+            except OSError:
+                os.remove(path)
+        todo.append(i)
+    t0 = time.perf_counter()
+    frames = 0
+    bar = tqdm(total=cfg.episodes, initial=cfg.episodes - len(todo), desc=f"generate {cfg.kind}",
+               unit="ep", disable=not progress)
+    jobs = [(cfg, i) for i in todo]
+    if workers == 1:
+        results = map(_run_one, jobs)
+        pool = None
+    else:
+        # forked workers must not reuse the parent's pybullet client: start with no envs
+        pool = mp.get_context("fork").Pool(workers, initializer=_worker_env.clear)
+        results = pool.imap_unordered(_run_one, jobs)
+    try:
+        for res in results:
+            frames += res["frames"]
+            bar.update(1)
+            bar.set_postfix(frames=frames)
+    finally:
+        bar.close()
+        if pool is not None:
+            pool.close()
+            pool.join()
+    elapsed = time.perf_counter() - t0
+    manifest = write_manifest(cfg.out)
+    return {"config": asdict(cfg), "generated": len(todo), "skipped": cfg.episodes - len(todo),
+            "frames_generated": frames, "seconds": elapsed,
+            "frames_per_s": frames / elapsed if elapsed > 0 else 0.0,
+            "total_episodes": len(manifest["episodes"])}

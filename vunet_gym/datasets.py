@@ -1,0 +1,216 @@
+"""PyTorch readers for the generated data sets and the released GO-Stanford layout.
+
+Items are dicts of tensors. Images are float32 (3, H, W) in [-1, 1] ((x - 128) / 128, as the
+authors' code normalises), twists float32 [v m/s, omega rad/s].
+
+- :class:`WindowDataset`: windows of ``length`` consecutive frames of one episode:
+  ``images`` (K, 3, H, W), ``twists`` (K, 2) where ``twists[i]`` is the measured twist executed
+  from frame i to i + 1, ``commands`` (K, 2) the commanded twists, ``traversable`` (K,) bool.
+  SNet trains on K = 2 from moving-robot data, DNet on K = 3 from fixed-robot data, and the
+  evaluation uses K = 6 (previous, current and four future frames).
+- :class:`FrameDataset`: single frames with their label: ``image`` (3, H, W), ``label`` bool.
+- :func:`balanced_frames`: the paper's balanced traversability set (n traversable + n
+  untraversable frames just before a collision, fall or person contact) from held-out buildings.
+- :class:`GoStanfordDataset`: the released GO-Stanford folders of 128x128 JPEGs.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+from collections.abc import Sequence
+
+import cv2
+import h5py
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from vunet_gym.datagen import KINDS, SPLITS
+
+
+def to_tensor(images: np.ndarray) -> torch.Tensor:
+    """uint8 (..., H, W, 3) -> float32 (..., 3, H, W) in [-1, 1]."""
+    x = torch.from_numpy(np.ascontiguousarray(images)).float().sub_(128.0).div_(128.0)
+    return x.movedim(-1, -3)
+
+
+def _check_choice(name: str, values: Sequence[str], valid: Sequence[str]) -> list[str]:
+    values = [values] if isinstance(values, str) else list(values)
+    bad = [v for v in values if v not in valid]
+    if bad or not values:
+        raise ValueError(f"{name} must be a non-empty subset of {tuple(valid)}, got {values}")
+    return values
+
+
+def episode_files(root: str, kinds: Sequence[str] | str, split: str) -> list[str]:
+    """Episode files of ``kinds`` in ``split`` listed by ``root/manifest.json``."""
+    kinds = _check_choice("kinds", kinds, KINDS)
+    _check_choice("split", split, SPLITS)
+    path = os.path.join(root, "manifest.json")
+    if not os.path.exists(path):
+        raise FileNotFoundError(f"no manifest.json in {root!r}: generate data with "
+                                "`vunet-gym generate KIND --out DIR` first")
+    with open(path) as f:
+        episodes = json.load(f)["episodes"]
+    return [os.path.join(root, e["file"]) for e in episodes
+            if e["kind"] in kinds and e["split"] == split]
+
+
+def load_episode(path: str, depth: bool = False) -> dict[str, np.ndarray]:
+    """All arrays of one episode file; raises ``OSError`` naming the file if it is unusable."""
+    keys = ["images", "twist", "odom_twist", "pose", "traversable", "collision", "fall"]
+    try:
+        with h5py.File(path, "r") as f:
+            data = {k: f[k][:] for k in keys + (["depth"] if depth else [])}
+    except (OSError, KeyError) as err:
+        raise OSError(f"episode file {path} is missing or corrupt: {err}") from err
+    n = len(data["images"])
+    if data["images"].shape[1:] != (128, 128, 3) or data["images"].dtype != np.uint8:
+        raise OSError(f"episode file {path}: images must be (T, 128, 128, 3) uint8, got "
+                      f"{data['images'].shape} {data['images'].dtype}")
+    if any(len(v) != n for v in data.values()):
+        raise OSError(f"episode file {path}: datasets have different frame counts")
+    return data
+
+
+class WindowDataset(Dataset):
+    """Windows of ``length`` consecutive frames from the episodes of ``kinds`` in ``split``.
+
+    Windows never cross episodes; ``stride`` spaces their start frames. All images are held in
+    memory as uint8 (about 49 kB a frame).
+    """
+
+    def __init__(self, root: str, kinds: Sequence[str] | str, split: str, length: int,
+                 stride: int = 1) -> None:
+        if length < 1 or stride < 1:
+            raise ValueError(f"length and stride must be >= 1, got {length}, {stride}")
+        self.length = length
+        self.episodes = [load_episode(p) for p in episode_files(root, kinds, split)]
+        self.index = [(e, t) for e, ep in enumerate(self.episodes)
+                      for t in range(0, len(ep["images"]) - length + 1, stride)]
+        if not self.index:
+            raise ValueError(f"no window of {length} frames for kinds {kinds} in split {split!r} "
+                             f"under {root!r}")
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
+        e, t = self.index[i]
+        ep, sl = self.episodes[e], slice(t, t + self.length)
+        return {"images": to_tensor(ep["images"][sl]),
+                "twists": torch.from_numpy(ep["odom_twist"][sl].astype(np.float32)),
+                "commands": torch.from_numpy(ep["twist"][sl].astype(np.float32)),
+                "traversable": torch.from_numpy(ep["traversable"][sl].astype(bool))}
+
+
+class FrameDataset(Dataset):
+    """Single frames and traversability labels, from ``(image uint8 HxWx3, label)`` arrays."""
+
+    def __init__(self, images: np.ndarray, labels: np.ndarray) -> None:
+        if len(images) != len(labels):
+            raise ValueError(f"images ({len(images)}) and labels ({len(labels)}) differ in length")
+        self.images, self.labels = np.asarray(images, np.uint8), np.asarray(labels, bool)
+
+    @classmethod
+    def from_episodes(cls, root: str, kinds: Sequence[str] | str, split: str,
+                      stride: int = 1) -> FrameDataset:
+        eps = [load_episode(p) for p in episode_files(root, kinds, split)]
+        if not eps:
+            raise ValueError(f"no episodes of {kinds} in split {split!r} under {root!r}")
+        return cls(np.concatenate([e["images"][::stride] for e in eps]),
+                   np.concatenate([e["traversable"][::stride] for e in eps]))
+
+    def __len__(self) -> int:
+        return len(self.labels)
+
+    def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
+        return {"image": to_tensor(self.images[i]), "label": torch.tensor(bool(self.labels[i]))}
+
+
+def balanced_frames(root: str, kinds: Sequence[str] | str, split: str = "test",
+                    per_class: int = 200, before: int = 4, seed: int = 0) -> FrameDataset:
+    """``per_class`` traversable frames and ``per_class`` untraversable frames.
+
+    Untraversable frames are taken from the ``before`` frames that precede (and include) the
+    last frame of an episode ending in a collision or fall, and otherwise from any frame labelled
+    untraversable (people ahead in fixed-robot data); traversable frames uniformly from the rest.
+    Raises ``ValueError`` naming the shortfall if the split has too few of either.
+    """
+    rng = np.random.default_rng(seed)
+    pos, near, neg = [], [], []
+    for path in episode_files(root, kinds, split):
+        ep = load_episode(path)
+        ended = ep["collision"][-1] or ep["fall"][-1]
+        n = len(ep["images"])
+        for t in range(n):
+            item = (ep["images"][t], bool(ep["traversable"][t]))
+            if item[1]:
+                pos.append(item[0])
+            elif ended and t >= n - before:
+                near.append(item[0])
+            else:
+                neg.append(item[0])
+    order = [near[i] for i in rng.permutation(len(near))] + \
+            [neg[i] for i in rng.permutation(len(neg))]
+    if len(pos) < per_class or len(order) < per_class:
+        raise ValueError(f"split {split!r} of {kinds} has {len(pos)} traversable and "
+                         f"{len(order)} untraversable frames; {per_class} of each needed")
+    chosen = [pos[i] for i in rng.choice(len(pos), per_class, replace=False)]
+    images = np.stack(chosen + order[:per_class])
+    labels = np.array([True] * per_class + [False] * per_class)
+    return FrameDataset(images, labels)
+
+
+_GS_NAME = re.compile(r"img_build(?P<building>\d+)_(?P<frame>\d+)_(?P<cam>[LR])\.jpe?g$", re.I)
+_GS_SPLITS = {"train": "train", "val": "vali", "test": "test"}
+
+
+class GoStanfordDataset(FrameDataset):
+    """The released GO-Stanford layout (see reference/original-code.md section 5).
+
+    ``root/hand_labelled_dataset/data_<split>_annotation/{positive,negative}_{L,R}/`` (labelled)
+    and ``root/whole_dataset/data_<split>/{positive,unlabel}_{L,R}/`` (``positive`` = traversable
+    frames for the GAN, ``unlabel`` = unlabelled, given label False here and meant only for
+    unsupervised use). Files are 128x128 JPEGs named ``img_build<X>_<frame>_<L|R>.jpg``.
+    ``self.buildings`` and ``self.frames`` hold the ids parsed from the names.
+    """
+
+    def __init__(self, root: str, split: str, subset: str = "hand_labelled",
+                 cameras: Sequence[str] = ("L", "R")) -> None:
+        _check_choice("split", split, SPLITS)
+        _check_choice("cameras", cameras, ("L", "R"))
+        if subset == "hand_labelled":
+            base = os.path.join(root, "hand_labelled_dataset",
+                                f"data_{_GS_SPLITS[split]}_annotation")
+            folders = {"positive": True, "negative": False}
+        elif subset == "whole":
+            base = os.path.join(root, "whole_dataset", f"data_{_GS_SPLITS[split]}")
+            folders = {"positive": True, "unlabel": False}
+        else:
+            raise ValueError(f"subset must be 'hand_labelled' or 'whole', got {subset!r}")
+        if not os.path.isdir(base):
+            raise FileNotFoundError(f"GO-Stanford folder {base!r} does not exist")
+        images, labels, buildings, frames = [], [], [], []
+        for folder, label in folders.items():
+            for cam in cameras:
+                path = os.path.join(base, f"{folder}_{cam}")
+                if not os.path.isdir(path):
+                    continue
+                for name in sorted(os.listdir(path)):
+                    m = _GS_NAME.match(name)
+                    if not m:
+                        continue
+                    img = cv2.imread(os.path.join(path, name), cv2.IMREAD_COLOR)
+                    if img is None or img.shape != (128, 128, 3):
+                        raise OSError(f"{os.path.join(path, name)} is not a 128x128 colour image")
+                    images.append(cv2.cvtColor(img, cv2.COLOR_BGR2RGB))
+                    labels.append(label)
+                    buildings.append(int(m["building"]))
+                    frames.append(int(m["frame"]))
+        if not images:
+            raise ValueError(f"no img_build<X>_<frame>_<L|R>.jpg files under {base!r}")
+        super().__init__(np.stack(images), np.array(labels))
+        self.buildings, self.frames = np.array(buildings), np.array(frames)

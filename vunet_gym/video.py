@@ -1,0 +1,48 @@
+"""Writing frames to MP4 and PNG strips (OpenCV, no extra codecs needed)."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+
+import cv2
+import numpy as np
+
+
+def write_mp4(path: str, frames: Sequence[np.ndarray], fps: float = 3.0) -> str:
+    """Write uint8 RGB frames (all the same (H, W, 3)) as an MP4 (mp4v), atomically."""
+    if not frames:
+        raise ValueError("write_mp4 needs at least one frame")
+    h, w = frames[0].shape[:2]
+    tmp = f"{path}.tmp.mp4"
+    writer = cv2.VideoWriter(tmp, cv2.VideoWriter_fourcc(*"mp4v"), fps, (w, h))
+    if not writer.isOpened():
+        raise RuntimeError(f"OpenCV could not open a video writer for {path}")
+    for frame in frames:
+        writer.write(cv2.cvtColor(np.ascontiguousarray(frame), cv2.COLOR_RGB2BGR))
+    writer.release()
+    os.replace(tmp, path)
+    return path
+
+
+def write_png(path: str, image: np.ndarray) -> str:
+    """Write a uint8 RGB image as PNG, atomically."""
+    tmp = f"{path}.tmp.png"
+    if not cv2.imwrite(tmp, cv2.cvtColor(np.ascontiguousarray(image), cv2.COLOR_RGB2BGR)):
+        raise RuntimeError(f"OpenCV could not write {path}")
+    os.replace(tmp, path)
+    return path
+
+
+def strip(images: Sequence[np.ndarray], columns: int, labels: Sequence[str] = ()) -> np.ndarray:
+    """Tile equally sized uint8 RGB images into a grid, ``columns`` wide, with optional labels."""
+    h, w = images[0].shape[:2]
+    rows = -(-len(images) // columns)
+    out = np.full((rows * (h + 16), columns * w, 3), 255, np.uint8)
+    for i, img in enumerate(images):
+        r, c = divmod(i, columns)
+        out[r * (h + 16):r * (h + 16) + h, c * w:(c + 1) * w] = img
+        if i < len(labels):
+            cv2.putText(out, labels[i], (c * w + 2, r * (h + 16) + h + 12),
+                        cv2.FONT_HERSHEY_SIMPLEX, 0.35, (0, 0, 0), 1, cv2.LINE_AA)
+    return out
