@@ -28,8 +28,8 @@ Scenarios (``scenario=``), chosen per agent:
 - ``"crossing"``: start 1.5-5 m ahead of the robot, 1-3 m beside its heading line, and walk
   perpendicular across its path to 1-3 m on the other side; then pick the next crossing from the
   robot's pose at that time.
-- ``"towards"``: start 3-6 m ahead of the robot near its heading line and walk towards (and past)
-  the robot.
+- ``"towards"``: start 3-6 m ahead of the robot near its heading line and walk towards and past
+  the robot (to 1.5-3 m behind it), then get ahead of it again.
 - ``"away"``: start 1.5-4 m ahead of the robot and walk further ahead along its heading.
 - ``"mixed"``: each agent draws one of the four above.
 
@@ -469,14 +469,14 @@ class Crowd:
             elif kind == "towards":
                 start = (o + rng.uniform(3.0, 6.0, k)[:, None] * f
                          + rng.uniform(-0.5, 0.5, k)[:, None] * left)
-                goal = (o - rng.uniform(0.5, 3.0, k)[:, None] * f
+                goal = (o - rng.uniform(1.5, 3.0, k)[:, None] * f
                         + rng.uniform(-0.5, 0.5, k)[:, None] * left)
             else:  # away
                 start = (o + rng.uniform(1.5, 4.0, k)[:, None] * f
                          + rng.uniform(-1.0, 1.0, k)[:, None] * left)
                 goal = start + rng.uniform(3.0, 8.0, k)[:, None] * f
             ok = (self._clearance(start) >= self.radius + 0.05) & self._apart(start, i)
-            ok &= self._path_clear(o, start, 0.0)  # same region as the robot
+            ok &= self._path_clear(o, start, 0.05)  # same region as the robot
             ok &= self._path_clear(start, goal, 0.9 * self.radius)
             ok &= self._clearance(goal) >= self.radius + 0.05
             if ok.any():
@@ -484,7 +484,7 @@ class Crowd:
                 return start[j], goal[j]
             # start feasible but goal blocked: keep the start, walk as far as visible
             ok_start = (self._clearance(start) >= self.radius + 0.05) & self._apart(start, i)
-            ok_start &= self._path_clear(o, start, 0.0)
+            ok_start &= self._path_clear(o, start, 0.05)
             if ok_start.any():
                 j = int(np.argmax(ok_start))
                 g = self._visible_along(start[j], goal[j] - start[j])
@@ -493,7 +493,7 @@ class Crowd:
         p = None
         for _ in range(_N_CANDIDATES * 2):
             p = np.asarray(self._sample_free(rng, self.radius + 0.1), dtype=np.float64)[:2]
-            if self._apart(p[None], i)[0]:
+            if self._apart(p[None], i)[0] and self._clearance(p[None])[0] >= self.radius + 0.02:
                 break
         return p, self._wander_goal(p)
 
@@ -552,7 +552,7 @@ class Crowd:
             goal = o + d[:, None] * f - (side * rng.uniform(1.0, 3.0, k))[:, None] * left
         elif kind == "towards":
             if fwd > 1.0:  # ahead: walk towards and past the robot
-                goal = (o - rng.uniform(0.5, 3.0, k)[:, None] * f
+                goal = (o - rng.uniform(1.5, 3.0, k)[:, None] * f
                         + rng.uniform(-0.5, 0.5, k)[:, None] * left)
             else:  # behind or beside: get ahead again
                 goal = (o + rng.uniform(3.0, 6.0, k)[:, None] * f

@@ -6,7 +6,8 @@ Each driver is called as ``driver(env) -> action`` ([v m/s, omega rad/s], float3
 generator, so it never touches the env's ``np_random``.
 
 Styles:
-- ``careful``: heads for the goal along the freest direction, slows down near obstacles.
+- ``careful``: follows the shortest path to the goal (geodesic distance on the occupancy grid),
+  turns in place when the way ahead is blocked, slows down near obstacles and people.
 - ``reckless``: drives at full speed toward the nearest obstacle, drop-off or person.
 - ``noisy``: ``careful`` plus joypad noise and occasional random jolts.
 - ``joypad``: GS2-like human driving: switches between cruising, turning, stopping, reversing a
@@ -18,6 +19,7 @@ from __future__ import annotations
 import numpy as np
 from vunet_gym.envs import robot as rb
 from vunet_gym.envs.crowd import PERSON_RADIUS
+from vunet_gym.envs.planning import geodesic_distance
 
 STYLES = ("careful", "reckless", "noisy", "joypad")
 _ANGLES = np.radians(np.arange(-90, 91, 15))
@@ -60,21 +62,38 @@ class Driver:
         self.style = style
         self.rng = np.random.default_rng(seed)
         self._mode, self._mode_left, self._turn = "cruise", 0, 0.0
+        self._field_key: tuple | None = None
+        self._field_cache = np.zeros((0, 0))
 
     def __call__(self, env) -> np.ndarray:
         act = getattr(self, f"_{self.style}")(env)
         return np.clip(act, [-rb.V_MAX, -rb.W_MAX], [rb.V_MAX, rb.W_MAX]).astype(np.float32)
 
+    def _field(self, env) -> np.ndarray:
+        """Geodesic distance to the current goal, cached per (building, goal)."""
+        world = env.unwrapped
+        key = (world.plan.seed, tuple(np.round(world.goal, 3)))
+        if self._field_key != key:
+            self._field_key = key
+            self._field_cache = geodesic_distance(world.plan, world.goal, rb.RADIUS + 0.05)
+        return self._field_cache
+
     def _careful(self, env) -> np.ndarray:
+        world = env.unwrapped
         free = free_distances(env)
-        goal = _goal_bearing(env)
-        score = np.minimum(free, 2.0) - 0.8 * np.abs(_ANGLES - np.clip(goal, -1.6, 1.6))
-        best = _ANGLES[int(np.argmax(score))]
+        x, y, yaw = world._pose
+        look = np.minimum(free, 0.5)
+        pts = np.stack([x + look * np.cos(yaw + _ANGLES), y + look * np.sin(yaw + _ANGLES)], 1)
+        rows, cols = world.plan.cells(pts)
+        togo = self._field(env)[rows, cols] + 0.5 - look  # blocked directions make no progress
+        if not np.any(np.isfinite(togo)):
+            togo = -free
+        best = float(_ANGLES[int(np.argmin(togo + 0.05 * np.abs(_ANGLES)))])
         ahead = free[len(_ANGLES) // 2]
-        if ahead < 0.35:
-            return np.array([0.0, np.sign(best or 1.0) * rb.W_MAX])
-        v = rb.V_MAX * float(np.clip((ahead - 0.3) / 1.2, 0.0, 1.0)) * (abs(best) < 1.0)
-        return np.array([v, 1.5 * best])
+        if ahead < 0.8 or abs(best) > 0.6:
+            turn = np.sign(best or 1.0) * min(rb.W_MAX, 2.0 * abs(best) + 0.3)
+            return np.array([0.1 if ahead > 0.5 else 0.0, turn])
+        return np.array([rb.V_MAX * float(np.clip((ahead - 0.5) / 1.0, 0.2, 1.0)), 1.5 * best])
 
     def _reckless(self, env) -> np.ndarray:
         free = free_distances(env)

@@ -2,7 +2,8 @@
 
 The body is a cylinder (radius 0.176 m) up to the camera mast, two driven wheels (radius 0.035 m,
 separation 0.230 m) on revolute joints under velocity control, and two frictionless casters. It
-has no visual shapes, so the robot never occludes its own camera; the top-down map draws it.
+is invisible (pybullet gives collision shapes default visuals; they are set fully transparent,
+which TinyRenderer skips), so the robot never occludes its own camera; the top-down map draws it.
 Base frame: origin at the wheel axle centre, x forward, y left, z up.
 """
 
@@ -62,6 +63,8 @@ class Turtlebot:
                          rollingFriction=0.0, physicsClientId=client)
         for link in (0, 1):
             p.changeDynamics(self.body, link, lateralFriction=1.0, physicsClientId=client)
+        for link in (-1, 0, 1):
+            p.changeVisualShape(self.body, link, rgbaColor=[1, 1, 1, 0], physicsClientId=client)
         self.set_twist(0.0, 0.0)
 
     def reset_pose(self, x: float, y: float, yaw: float) -> None:

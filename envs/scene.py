@@ -2,7 +2,8 @@
 
 Visuals are merged into one textured triangle mesh per material (UVs in metres / ``TILE_M``, so
 textures tile at a constant scale), which keeps TinyRenderer's per-object cost low. Collisions
-are one static box per solid box plus an infinite floor plane with no visual. Drop-offs are holes
+are one static box per solid box plus an infinite floor plane; their default visuals are made
+fully transparent (TinyRenderer skips them), so only the textured meshes are drawn. Drop-offs are holes
 in the visual floor with a darker pit (and stairs) below; the floor plane still spans them, so
 falling is detected geometrically by the environment (see ``world_env``), not by physics.
 """
@@ -160,4 +161,6 @@ def build_scene(plan: BuildingPlan, client: int) -> Scene:
         col = p.createCollisionShape(p.GEOM_BOX, halfExtents=box.half, physicsClientId=client)
         orn = p.getQuaternionFromEuler((0.0, 0.0, box.yaw))
         solids.append(p.createMultiBody(0, col, -1, box.center, orn, physicsClientId=client))
+    for body in [floor, *solids]:  # hide the default visuals pybullet makes from collisions
+        p.changeVisualShape(body, -1, rgbaColor=[1, 1, 1, 0], physicsClientId=client)
     return Scene(floor, solids, visuals)

@@ -37,7 +37,7 @@ class Material:
 def _pattern(pattern: str, rng: np.random.Generator) -> np.ndarray:
     """(64, 64) float32 brightness factor around 1 for one pattern tile."""
     s = _SIZE
-    noise = cv2.GaussianBlur(rng.normal(0.0, 1.0, (s, s)).astype(np.float32), (0, 0), 1.2)
+    noise = cv2.GaussianBlur(rng.normal(0.0, 1.0, (s, s)).astype(np.float32), (0, 0), 2.5)
     yy, xx = np.mgrid[0:s, 0:s]
     if pattern == "plaster":
         f = 1.0 + 0.06 * noise
@@ -49,8 +49,8 @@ def _pattern(pattern: str, rng: np.random.Generator) -> np.ndarray:
     elif pattern == "panels":
         f = np.where((xx % 16) < 2, 0.6, 1.0 + 0.04 * noise) * (1.0 - 0.15 * (yy > 40))
     elif pattern == "tiles":
-        grout = ((xx % 16) == 0) | ((yy % 16) == 0)
-        checker = ((xx // 16 + yy // 16) % 2) * 0.12
+        grout = ((xx % 32) < 2) | ((yy % 32) < 2)
+        checker = ((xx // 32 + yy // 32) % 2) * 0.12
         f = np.where(grout, 0.5, 0.94 + checker + 0.03 * noise)
     elif pattern == "wood":
         grain = 0.08 * np.sin(yy * 0.9 + 3.0 * noise) + 0.05 * noise

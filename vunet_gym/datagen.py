@@ -202,7 +202,11 @@ def generate(cfg: GenConfig, workers: int = 1, progress: bool = True) -> dict:
     """
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
-    os.makedirs(os.path.join(cfg.out, cfg.kind), exist_ok=True)
+    folder = os.path.join(cfg.out, cfg.kind)
+    os.makedirs(folder, exist_ok=True)
+    for name in os.listdir(folder):  # half-written files of a killed run
+        if name.endswith(".tmp"):
+            os.remove(os.path.join(folder, name))
     todo = []
     for i in range(cfg.episodes):
         path = episode_path(cfg, i)

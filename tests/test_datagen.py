@@ -1,0 +1,127 @@
+"""Data-set generation: files, determinism, resume after SIGKILL, splits, readers."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import cv2
+import h5py
+import numpy as np
+import pytest
+
+from vunet_gym.datagen import GenConfig, building_splits, generate, read_episode_attrs
+from vunet_gym.datasets import (
+    FrameDataset,
+    GoStanfordDataset,
+    WindowDataset,
+    balanced_frames,
+    load_episode,
+)
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    out = str(tmp_path_factory.mktemp("data"))
+    generate(GenConfig("gs2", out, episodes=3, steps=8, buildings=4), progress=False)
+    generate(GenConfig("gs3", out, episodes=2, steps=6, buildings=4), progress=False)
+    return out
+
+
+def test_episode_files_follow_the_format(tiny):
+    manifest = json.load(open(os.path.join(tiny, "manifest.json")))
+    assert len(manifest["episodes"]) == 5
+    with h5py.File(os.path.join(tiny, "gs2", "gs2_00000.h5")) as f:
+        t = f["images"].shape[0]
+        assert f["images"].shape == (t, 128, 128, 3) and f["images"].dtype == np.uint8
+        assert f["images"].compression == "gzip"
+        for key, shape in (("twist", (t, 2)), ("odom_twist", (t, 2)), ("pose", (t, 3))):
+            assert f[key].shape == shape
+        for key in ("traversable", "collision", "fall"):
+            assert f[key].shape == (t,) and f[key].dtype == bool
+        assert set(f.attrs) >= {"building", "split", "kind", "dt"}
+        assert f.attrs["kind"] == "gs2" and abs(f.attrs["dt"] - 1 / 3) < 1e-9
+    gs3 = load_episode(os.path.join(tiny, "gs3", "gs3_00000.h5"))
+    assert np.all(gs3["twist"] == 0) and np.ptp(gs3["pose"], axis=0).max() < 0.01
+
+
+def test_same_command_byte_identical_images(tiny, tmp_path):
+    generate(GenConfig("gs2", str(tmp_path), episodes=1, steps=8, buildings=4), progress=False)
+    a = load_episode(os.path.join(tiny, "gs2", "gs2_00000.h5"))
+    b = load_episode(os.path.join(str(tmp_path), "gs2", "gs2_00000.h5"))
+    assert a["images"].tobytes() == b["images"].tobytes()
+    np.testing.assert_array_equal(a["twist"], b["twist"])
+
+
+def test_splits_are_by_building_disjoint_and_reproducible():
+    s = building_splits(3, 40)
+    assert s == building_splits(3, 40)
+    counts = {k: sum(v == k for v in s.values()) for k in ("train", "val", "test")}
+    assert counts == {"train": 28, "val": 6, "test": 6}
+
+
+def test_rerun_skips_finished_and_repairs_corrupt(tiny):
+    path = os.path.join(tiny, "gs2", "gs2_00001.h5")
+    with open(path, "wb") as f:
+        f.write(b"not an hdf5 file")
+    with pytest.raises(OSError, match="gs2_00001.h5"):
+        load_episode(path)
+    s = generate(GenConfig("gs2", tiny, episodes=3, steps=8, buildings=4), progress=False)
+    assert s["generated"] == 1 and s["skipped"] == 2
+    assert read_episode_attrs(path)["frames"] > 0
+
+
+def test_sigkill_mid_run_then_resume(tmp_path):
+    out = str(tmp_path)
+    cmd = [sys.executable, "-m", "vunet_gym.cli", "generate", "gs2", "--out", out,
+           "--episodes", "5", "--steps", "12", "--buildings", "4", "--workers", "1"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    folder = os.path.join(out, "gs2")
+    deadline = time.time() + 120
+    while time.time() < deadline:
+        if os.path.isdir(folder) and any(n.endswith(".h5") for n in os.listdir(folder)):
+            break
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    done = [n for n in os.listdir(folder) if n.endswith(".h5")]
+    assert 1 <= len(done) < 5, "the kill should land part-way"
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    names = sorted(os.listdir(folder))
+    assert names == [f"gs2_{i:05d}.h5" for i in range(5)]
+    for n in names:
+        assert read_episode_attrs(os.path.join(folder, n))["frames"] > 0
+
+
+def test_window_and_frame_readers(tiny):
+    split = read_episode_attrs(os.path.join(tiny, "gs2", "gs2_00000.h5"))["split"]
+    win = WindowDataset(tiny, "gs2", split, length=3)
+    item = win[0]
+    assert item["images"].shape == (3, 3, 128, 128)
+    assert item["images"].min() >= -1 and item["images"].max() <= 1
+    assert item["twists"].shape == (3, 2) and item["traversable"].shape == (3,)
+    frames = FrameDataset.from_episodes(tiny, ["gs2", "gs3"], split)
+    assert frames[0]["image"].shape == (3, 128, 128)
+    with pytest.raises(ValueError, match="kinds"):
+        WindowDataset(tiny, "gs9", split, length=2)
+    with pytest.raises(ValueError, match="traversable"):
+        balanced_frames(tiny, ["gs2", "gs3"], split, per_class=10_000)
+
+
+def test_go_stanford_layout(tmp_path):
+    rng = np.random.default_rng(0)
+    base = tmp_path / "hand_labelled_dataset" / "data_test_annotation"
+    for folder, n in (("positive_L", 3), ("negative_L", 2), ("positive_R", 1)):
+        (base / folder).mkdir(parents=True)
+        for i in range(n):
+            img = rng.integers(0, 255, (128, 128, 3), dtype=np.uint8)
+            cv2.imwrite(str(base / folder / f"img_build7_{100 + i}_{folder[-1]}.jpg"), img)
+    (base / "positive_L" / "notes.txt").write_text("ignored")
+    ds = GoStanfordDataset(str(tmp_path), "test")
+    assert len(ds) == 6 and int(ds.labels.sum()) == 4
+    assert set(ds.buildings) == {7} and ds[0]["image"].shape == (3, 128, 128)
+    assert len(GoStanfordDataset(str(tmp_path), "test", cameras=("L",))) == 5
+    with pytest.raises(FileNotFoundError, match="data_train_annotation"):
+        GoStanfordDataset(str(tmp_path), "train")
