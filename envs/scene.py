@@ -3,9 +3,9 @@
 Visuals are merged into one textured triangle mesh per material (UVs in metres / ``TILE_M``, so
 textures tile at a constant scale), which keeps TinyRenderer's per-object cost low. Collisions
 are one static box per solid box plus an infinite floor plane; their default visuals are made
-fully transparent (TinyRenderer skips them), so only the textured meshes are drawn. Drop-offs are holes
-in the visual floor with a darker pit (and stairs) below; the floor plane still spans them, so
-falling is detected geometrically by the environment (see ``world_env``), not by physics.
+fully transparent (TinyRenderer skips them), so only the textured meshes are drawn. Drop-offs
+are holes in the visual floor with a darker pit (and stairs) below; the floor plane still spans
+them, so falling is detected geometrically by the environment (see ``world_env``).
 """
 
 from __future__ import annotations

@@ -38,6 +38,7 @@ of obstacles, drop-offs and people; defined in :mod:`vunet_gym.envs.traversabili
 
 from __future__ import annotations
 
+import copy
 from typing import Any
 
 import cv2
@@ -220,19 +221,8 @@ class WorldEnv(gym.Env):
     # ----------------------------------------------------------------- stepping
     def step(self, action):
         cmd = self._check_action(action)
-        self.robot.set_twist(float(cmd[0]), float(cmd[1]))
-        hit = False
-        for _ in range(self._substeps):
-            p.stepSimulation(physicsClientId=self.client)
-            hit = hit or self.robot.touching(self._obstacles)
         before = self._pose
-        self._pose = self.robot.pose()
-        self._twist = self._odometry(before, self._pose)
-        if self.crowd is not None:
-            self.crowd.step(self.dt, robot_pose=tuple(self._pose), robot_radius=rb.RADIUS)
-            self._pose_people()
-        hit = hit or self._touching_person()
-        fall = bool(self.plan.cell_values(self._pose[None, :2])[0] == DROP)
+        hit, fall = self._advance(cmd)
         dist_before = np.linalg.norm(self.goal - before[:2])
         dist = np.linalg.norm(self.goal - self._pose[:2])
         success = bool(dist < self.config["goal_radius"]) and not (hit or fall)
@@ -246,6 +236,53 @@ class WorldEnv(gym.Env):
         terminated = bool(hit or fall or success)
         return self._observation(), float(reward), terminated, False, self._info(
             cmd, hit, fall, success)
+
+    def _advance(self, cmd: np.ndarray) -> tuple[bool, bool]:
+        """Physics and crowd for one control period under twist ``cmd``; (collision, fall)."""
+        self.robot.set_twist(float(cmd[0]), float(cmd[1]))
+        hit = False
+        for _ in range(self._substeps):
+            p.stepSimulation(physicsClientId=self.client)
+            hit = hit or self.robot.touching(self._obstacles)
+        before = self._pose
+        self._pose = self.robot.pose()
+        self._twist = self._odometry(before, self._pose)
+        if self.crowd is not None:
+            self.crowd.step(self.dt, robot_pose=tuple(self._pose), robot_radius=rb.RADIUS)
+            self._pose_people()
+        hit = hit or self._touching_person()
+        fall = bool(self.plan.cell_values(self._pose[None, :2])[0] == DROP)
+        return hit, fall
+
+    def simulate(self, actions: np.ndarray) -> list[dict[str, Any]]:
+        """Privileged look-ahead: run twists ``actions`` (k, 2) from the current state without
+        rendering, then restore the exact state (physics, people, random stream).
+
+        Returns one dict per step: ``collision``, ``fall``, ``traversable``, ``pose``. Stops
+        early after a collision or fall. Used by the oracle shield (an upper bound).
+        """
+        actions = np.asarray(actions, np.float64).reshape(-1, 2)
+        state = p.saveState(physicsClientId=self.client)
+        rng_state = self.np_random.bit_generator.state
+        crowd = copy.deepcopy(self.crowd, {id(self.np_random): self.np_random})
+        saved = (self._pose, self._twist)
+        out = []
+        try:
+            for a in actions:
+                hit, fall = self._advance(self._check_action(a))
+                out.append({"collision": hit, "fall": fall, "traversable": self.traversable(),
+                            "pose": self._pose.copy()})
+                if hit or fall:
+                    break
+        finally:
+            p.restoreState(stateId=state, physicsClientId=self.client)
+            p.removeState(state, physicsClientId=self.client)
+            self.np_random.bit_generator.state = rng_state
+            self.crowd = crowd
+            self._pose, self._twist = saved
+            if self.crowd is not None:
+                self._pose_people()
+        return out
 
     def _check_action(self, action) -> np.ndarray:
         a = np.asarray(action, np.float64)

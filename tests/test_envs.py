@@ -152,3 +152,24 @@ def test_measured_twist_tracks_the_command():
             np.testing.assert_allclose(info["odom_twist"], cmd, atol=0.03)
     finally:
         env.close()
+
+
+def test_simulate_looks_ahead_and_restores_the_exact_state():
+    env = make("vunet_gym/Pedestrians-v0").unwrapped
+    twin = make("vunet_gym/Pedestrians-v0").unwrapped
+    try:
+        env.reset(seed=4)
+        twin.reset(seed=4)
+        action = np.array([0.3, 0.2], np.float32)
+        future = env.simulate(np.tile(action, (3, 1)))
+        assert 1 <= len(future) <= 3
+        assert not np.allclose(future[0]["pose"], env._pose)
+        for _ in range(3):
+            a = env.step(action)
+            b = twin.step(action)
+            np.testing.assert_array_equal(a[0]["image"], b[0]["image"])
+            np.testing.assert_array_equal(a[4]["people"], b[4]["people"])
+        np.testing.assert_allclose(future[-1]["pose"], a[4]["pose"], atol=1e-6)
+    finally:
+        env.close()
+        twin.close()

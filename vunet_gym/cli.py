@@ -43,6 +43,11 @@ def _data_stats(args: argparse.Namespace) -> None:
 
 
 def _bench(args: argparse.Namespace) -> None:
+    if args.what == "shield":
+        from vunet_gym.bench_shield import bench_shield, format_bench_shield
+
+        result = bench_shield()
+        print(json.dumps(result) if args.json else format_bench_shield(result))
     if args.what == "data":
         from vunet_gym.bench_data import bench_data
 
@@ -106,14 +111,19 @@ def build_parser() -> argparse.ArgumentParser:
     stats.set_defaults(func=_data_stats)
 
     bench = sub.add_parser("bench", help="benchmarks that print their figures")
-    bench.add_argument("what", choices=["world", "data"],
-                       help="world: camera frame time and step rate; data: generation rate")
+    bench.add_argument("what", choices=["world", "data", "shield"],
+                       help="world: camera frame time and step rate; data: generation rate; "
+                       "shield: one shield decision's latency")
     bench.add_argument("--episodes", type=int, default=4,
                        help="data: gs2 episodes per worker count (default: 4)")
     bench.add_argument("--frames", type=int, default=60, help="frames to time (default: 60)")
     bench.add_argument("--people", type=int, default=5, help="walking people (default: 5)")
     bench.add_argument("--json", action="store_true", help="print one JSON object")
     bench.set_defaults(func=_bench)
+
+    from vunet_gym.cli_shield import add_shield_commands
+
+    add_shield_commands(sub)
     return parser
 
 
