@@ -70,7 +70,7 @@ _WALL_REACH = 1.0  # m: wall forces beyond this gap are ignored
 _NOISE = 0.1  # m/s^2 std of the seeded perturbation
 _GOAL_TOL = 0.3  # m
 _STUCK_DIST, _STUCK_TIME = 0.1, 3.0  # m, s
-_N_CANDIDATES = 8  # goal / start candidates tried before falling back
+_N_CANDIDATES = 24  # goal / start candidates tried before falling back
 
 
 def _point_seg(p: np.ndarray, a: np.ndarray, d: np.ndarray, inv_dd: np.ndarray):
@@ -135,7 +135,8 @@ class Crowd:
         scenario: one of ``SCENARIOS``.
         robot_pose: the robot's (x, y, yaw) at reset, or None (scenarios then wander).
         robot_radius: robot disc radius (m), used to keep start positions off the robot.
-        substep: internal integration step (s); ``step(dt)`` uses ceil(dt / substep) sub-steps.
+        substep: longest internal integration step (s); ``step(dt)`` takes ceil(dt / substep)
+            equal sub-steps (default 0.1: four sub-steps of 1/12 s per 1/3 s control period).
         stride_length: metres walked per walk cycle (scalar or (n,)), sets ``phases``; give it
             the humanoid's ``stride_length`` so the feet do not slide.
 
@@ -262,7 +263,11 @@ class Crowd:
         robot_radius: float | None = None,
     ) -> None:
         """Advance the crowd by ``dt`` seconds (sub-stepped) given the robot's (x, y, yaw)."""
-        if not (isinstance(dt, int | float) and math.isfinite(dt) and dt > 0):
+        try:
+            dt = float(dt)
+        except (TypeError, ValueError):
+            dt = math.nan
+        if not (math.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be a positive finite number of seconds, got {dt!r}")
         if robot_radius is not None:
             self._robot_radius = float(robot_radius)

@@ -121,7 +121,7 @@ def _urdf_path() -> str:
     patched = re.sub(r'(<joint name="[^"]*" type="spherical"\s*>)', r'\1<axis xyz="0 0 1"/>',
                      text)
     digest = hashlib.sha1(patched.encode("latin-1")).hexdigest()[:12]
-    dst = Path(tempfile.gettempdir()) / "vunet_gym" / f"humanoid_{digest}.urdf"
+    dst = Path(tempfile.gettempdir()) / "vunet-gym-cache" / f"humanoid_{digest}.urdf"
     if dst.exists():
         return str(dst)
     try:
@@ -231,6 +231,13 @@ class Humanoid:
     (m walked per cycle; give it to the crowd model so the feet do not slide), ``joint_indices``.
 
     The person starts hidden (below the floor) until the first :meth:`set_pose`.
+
+    Integration: call :meth:`set_pose` for every person after the physics steps of a control
+    period and before rendering. (The first ``stepSimulation`` after loading integrates a new
+    humanoid once, shifting its limbs by up to ~1 cm, before it falls asleep for good; the next
+    ``set_pose`` undoes it.) Load people once per environment and re-pose / :meth:`hide` them
+    on reset rather than reloading: loading costs ~3 ms each (plus ~30 ms once per process to
+    calibrate the walk cycle).
     """
 
     def __init__(
@@ -239,7 +246,11 @@ class Humanoid:
         height: float = 1.7,
         rgba: Mapping[str, Sequence[float]] | None = None,
     ) -> None:
-        if not (isinstance(height, int | float) and math.isfinite(height) and 0.5 <= height <= 2.5):
+        try:
+            height = float(height)
+        except (TypeError, ValueError):
+            height = math.nan
+        if not (math.isfinite(height) and 0.5 <= height <= 2.5):
             raise ValueError(f"height must be metres in [0.5, 2.5], got {height!r}")
         cyc = _walk_cycle()
         self._cid = int(client_id)

@@ -18,7 +18,7 @@ import numpy as np
 PATTERNS = ("plaster", "brick", "panels", "tiles", "wood", "carpet")
 TILE_M = 1.0
 _SIZE = 64
-_CACHE = os.path.join(tempfile.gettempdir(), "vunet_gym_textures")
+_CACHE = os.path.join(tempfile.gettempdir(), "vunet-gym-cache", "textures")
 
 
 @dataclass(frozen=True)

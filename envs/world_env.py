@@ -264,7 +264,8 @@ class WorldEnv(gym.Env):
         actions = np.asarray(actions, np.float64).reshape(-1, 2)
         state = p.saveState(physicsClientId=self.client)
         rng_state = self.np_random.bit_generator.state
-        crowd = copy.deepcopy(self.crowd, {id(self.np_random): self.np_random})
+        shared = {id(self.np_random): self.np_random, id(self.plan): self.plan}
+        crowd = copy.deepcopy(self.crowd, shared)
         saved = (self._pose, self._twist)
         out = []
         try:
@@ -392,6 +393,6 @@ class PedestriansEnv(WorldEnv):
 
 
 class CrossingEnv(WorldEnv):
-    """People (3 by default) keep crossing the robot's path ahead of it (the paper's Ped. DS)."""
+    """People (4 by default) keep crossing the robot's path ahead of it (the paper's Ped. DS)."""
 
-    _DEFAULTS = {"n_people": 3, "scenario": "crossing"}
+    _DEFAULTS = {"n_people": 4, "scenario": "crossing"}
