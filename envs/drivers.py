@@ -53,6 +53,20 @@ def _goal_bearing(env) -> float:
     return float(np.arctan2(np.sin(b), np.cos(b)))
 
 
+def _nearest_drop_bearing(env, within: float = 5.0) -> float | None:
+    """Robot-frame bearing (rad) of the nearest point of the nearest drop-off within ``within``
+    metres, or None."""
+    world = env.unwrapped
+    x, y, yaw = world._pose
+    best = None
+    for d in world.plan.drops:
+        near = np.array([np.clip(x, d.x0, d.x1), np.clip(y, d.y0, d.y1)])
+        dist = float(np.hypot(*(near - (x, y))))
+        if dist < within and (best is None or dist < best[0]):
+            best = (dist, np.arctan2(near[1] - y, near[0] - x) - yaw)
+    return None if best is None else float(np.arctan2(np.sin(best[1]), np.cos(best[1])))
+
+
 class Driver:
     """A scripted teleoperator of one ``style`` (see module docstring), seeded."""
 
@@ -62,6 +76,7 @@ class Driver:
         self.style = style
         self.rng = np.random.default_rng(seed)
         self._mode, self._mode_left, self._turn = "cruise", 0, 0.0
+        self._edge = False
         self._field_key: tuple | None = None
         self._field_cache = np.zeros((0, 0))
 
@@ -109,10 +124,13 @@ class Driver:
     def _joypad(self, env) -> np.ndarray:
         if self._mode_left <= 0:
             modes = ("cruise", "turn", "stop", "reverse", "approach")
-            self._mode = str(self.rng.choice(modes, p=[0.45, 0.2, 0.08, 0.07, 0.2]))
+            self._mode = str(self.rng.choice(modes, p=[0.4, 0.2, 0.08, 0.07, 0.25]))
             self._mode_left = int(self.rng.integers(3, 15))
             self._turn = float(self.rng.choice([-1, 1]) * self.rng.uniform(0.3, 1.0))
             self._speed = float(self.rng.uniform(0.2, rb.V_MAX))
+            # approaches head for a drop-off's edge: always when one is near, else half the time
+            near = _nearest_drop_bearing(env, within=3.0) is not None
+            self._edge = near or self.rng.random() < 0.5
         self._mode_left -= 1
         noise = self.rng.normal(0.0, [0.02, 0.05])
         if self._mode == "turn":
@@ -122,6 +140,9 @@ class Driver:
         if self._mode == "reverse":
             return np.array([-0.15, 0.2 * self._turn]) + noise
         if self._mode == "approach":
+            edge = _nearest_drop_bearing(env) if self._edge else None
+            if edge is not None:
+                return np.array([self._speed, 1.5 * edge]) + noise
             free = free_distances(env)
             target = _ANGLES[int(np.argmin(free + 0.5 * np.abs(_ANGLES)))]
             if free.min() < 0.25 and self.rng.random() < 0.5:

@@ -10,6 +10,8 @@ them, so falling is detected geometrically by the environment (see ``world_env``
 
 from __future__ import annotations
 
+import ctypes
+import sys
 from dataclasses import dataclass
 
 import numpy as np
@@ -36,15 +38,31 @@ class _Mesh:
         """Create the pybullet visual shape; returns its id."""
         n = len(self.vertices)
         base = (np.arange(n) * 4)[:, None]
-        indices = (base + np.array([0, 1, 2, 0, 2, 3])).ravel()
-        return p.createVisualShape(
-            p.GEOM_MESH,
-            vertices=np.concatenate(self.vertices).tolist(),
-            indices=indices.tolist(),
-            normals=np.concatenate(self.normals).tolist(),
-            uvs=np.concatenate(self.uvs).tolist(),
-            physicsClientId=client,
-        )
+        args = {
+            "vertices": np.concatenate(self.vertices).tolist(),
+            "indices": (base + np.array([0, 1, 2, 0, 2, 3])).ravel().tolist(),
+            "normals": np.concatenate(self.normals).tolist(),
+            "uvs": np.concatenate(self.uvs).tolist(),
+        }
+        lists = [o for v in args.values() for o in (v, *v) if isinstance(o, list)]
+        before = _refcounts(lists)
+        shape = p.createVisualShape(p.GEOM_MESH, physicsClientId=client, **args)
+        _release(lists, before)
+        return shape
+
+
+def _refcounts(objects: list) -> list[int]:
+    return [sys.getrefcount(o) for o in objects]
+
+
+def _release(objects: list, before: list[int]) -> None:
+    """Undo references a pybullet call leaked on ``objects`` (pybullet 3.2.7's createVisualShape
+    keeps 2-3 references to every list and sub-list passed to it, so each new building's mesh
+    lists, ~0.4 MB, would never be freed). Only the increments measured across the call are
+    undone: pybullet copies the data and holds no Python references after it returns."""
+    for obj, leaked in zip(objects, np.subtract(_refcounts(objects), before), strict=True):
+        for _ in range(int(leaked)):
+            ctypes.pythonapi.Py_DecRef(ctypes.py_object(obj))
 
 
 def _rect_quad(x0: float, y0: float, x1: float, y1: float, z: float, up: bool) -> tuple:

@@ -104,6 +104,8 @@ def record_episode(cfg: GenConfig, index: int) -> dict:
     building = pool[index % len(pool)]
     seed = _episode_seed(cfg, index)
     obs, info = env.reset(seed=seed, options={"building": building})
+    if cfg.kind == "gs2" and env.unwrapped.plan.drops and np.random.default_rng(seed).random() < 0.3:
+        obs, info = _start_near_drop(env, np.random.default_rng(seed + 1))
     style = _DRIVER[cfg.kind]
     driver = Driver(style, seed=seed) if style else None
     frames: dict[str, list] = {k: [] for k in ("images", "twist", "odom_twist", "pose",
@@ -134,6 +136,19 @@ def record_episode(cfg: GenConfig, index: int) -> dict:
     return {"file": os.path.relpath(path, cfg.out), "building": building,
             "split": splits[building], "kind": cfg.kind, "frames": len(frames["images"]),
             "collision": bool(any(frames["collision"])), "fall": bool(any(frames["fall"]))}
+
+
+def _start_near_drop(env, rng: np.random.Generator) -> tuple[dict, dict]:
+    """Move the robot to a free spot 1-3 m from a drop-off (GS2 drivers approach stairs too)."""
+    world = env.unwrapped
+    for _ in range(200):
+        xy = world.plan.sample_free(rng, 0.4)
+        gaps = [np.hypot(np.clip(xy[0], d.x0, d.x1) - xy[0], np.clip(xy[1], d.y0, d.y1) - xy[1])
+                for d in world.plan.drops]
+        if 1.0 <= min(gaps) <= 3.0:
+            obs = world.place_robot(xy[0], xy[1], float(rng.uniform(-np.pi, np.pi)))
+            return obs, world._info(np.zeros(2), False, False, False)
+    return world._observation(), world._info(np.zeros(2), False, False, False)
 
 
 def _write_episode(path: str, frames: dict[str, list], attrs: dict) -> None:
