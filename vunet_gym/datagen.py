@@ -104,7 +104,8 @@ def record_episode(cfg: GenConfig, index: int) -> dict:
     building = pool[index % len(pool)]
     seed = _episode_seed(cfg, index)
     obs, info = env.reset(seed=seed, options={"building": building})
-    if cfg.kind == "gs2" and env.unwrapped.plan.drops and np.random.default_rng(seed).random() < 0.3:
+    near_drop = np.random.default_rng(seed).random() < 0.3
+    if cfg.kind == "gs2" and env.unwrapped.plan.drops and near_drop:
         obs, info = _start_near_drop(env, np.random.default_rng(seed + 1))
     style = _DRIVER[cfg.kind]
     driver = Driver(style, seed=seed) if style else None
