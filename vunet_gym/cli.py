@@ -16,6 +16,7 @@ def _demo(args: argparse.Namespace) -> None:
           f"{summary['goals']} goal(s) reached")
     print(f"video:  {summary['video']}")
     print(f"frames: {summary['frames_png']}")
+    print(f"views:  {summary['views_png']}")
 
 
 DEFAULT_EPISODES = {"gs2": 120, "gs3": 80, "gs3-moving": 40, "ped": 40}
