@@ -1,7 +1,8 @@
 """vunet-gym: simulated camera-only safety for mobile robots.
 
 Importing the package registers the Gymnasium environments (``vunet_gym/Static-v0``,
-``vunet_gym/Pedestrians-v0``, ``vunet_gym/Crossing-v0``) without importing pybullet or torch.
+``vunet_gym/Pedestrians-v0``, ``vunet_gym/Crossing-v0``) without importing pybullet or torch;
+``from vunet_gym import VUNet, GONet`` gives the learned models (see :mod:`vunet_gym.api`).
 """
 
 from vunet_gym.envs.registration import register_envs
@@ -9,3 +10,14 @@ from vunet_gym.envs.registration import register_envs
 __version__ = "0.1.0"
 
 register_envs()
+
+__all__ = ["GONet", "VUNet", "register_envs"]
+
+
+def __getattr__(name: str):
+    """``VUNet`` and ``GONet`` load torch only when first asked for."""
+    if name in ("VUNet", "GONet"):
+        from vunet_gym import api
+
+        return getattr(api, name)
+    raise AttributeError(f"module 'vunet_gym' has no attribute {name!r}")

@@ -1,9 +1,140 @@
-"""Shield subcommands of ``vunet-gym`` (eval-shield, train-rl, teleop, bench shield)."""
+"""Shield subcommands of ``vunet-gym`` (eval-shield, train-rl, teleop); ``bench shield`` is in
+``cli.py``."""
 
 from __future__ import annotations
 
 import argparse
 
+SHIELD_KWARGS_HELP = ("p_min 0.5 (traversable-probability threshold), horizon 4 periods of "
+                      "1/3 s, paths at v_max 0.5 m/s with omega in {1, 0.5, 0, -0.5, -1} rad/s")
+
+
+def _csv(valid: tuple[str, ...]):
+    def parse(text: str) -> tuple[str, ...]:
+        items = tuple(x.strip() for x in text.split(",") if x.strip())
+        bad = [x for x in items if x not in valid]
+        if bad or not items:
+            raise argparse.ArgumentTypeError(f"expected a comma-separated subset of {valid}, "
+                                             f"got {text!r}")
+        return items
+    return parse
+
+
+def _eval_shield(args: argparse.Namespace) -> None:
+    from vunet_gym.eval_shield import EvalConfig, run_eval
+
+    extra = {"p_min": args.p_min} if args.p_min is not None else {}
+    cfg = EvalConfig(args.out, args.scenarios, args.drivers, args.shields, args.episodes,
+                     args.max_steps, args.seed, args.mode, args.depth_threshold,
+                     args.fit_frames, extra)
+    report = run_eval(cfg, workers=args.workers)
+    print(f"depth threshold {report['depth_threshold']['threshold']:.2f} m")
+    for r in report["results"]:
+        if r["shield"] == "none":
+            print(f"{r['scenario']:11s} {r['driver']:8s} none    {r['violations']:3d} collisions "
+                  f"+ falls in {r['episodes']} episodes")
+            continue
+        avoided = "-" if r["avoided"] is None else f"{r['avoided']:.0%}"
+        lead = "-" if r["lead_time_s"] is None else f"{r['lead_time_s']:.1f} s"
+        print(f"{r['scenario']:11s} {r['driver']:8s} {r['shield']:7s} {r['violations']:3d} "
+              f"(avoided {avoided}), false stops {r['false_stop_rate']:.1%} of steps, "
+              f"lead time {lead} ({r['lead_misses']} missed)")
+    print(f"tables: {report['markdown']} and {report['json']}; plot: {report['plot']}")
+
+
+def _train_rl(args: argparse.Namespace) -> None:
+    from vunet_gym.train_rl import RLConfig, train_rl
+
+    cfg = RLConfig(shield=args.shield, steps=args.steps, out=args.out, seed=args.seed,
+                   scenario=args.scenario, mode=args.mode,
+                   intervention_penalty=args.intervention_penalty,
+                   eval_episodes=args.eval_episodes)
+    s = train_rl(cfg)
+    print(f"PPO with shield {s['shield']}: {s['timesteps']} steps ({s['steps_per_s']:.1f} "
+          f"steps/s), {s['episodes']} episodes, {s['cumulative_cost']:.0f} collisions + falls "
+          f"during training; success {s['training_success_rate_last_20pct']:.0%} (last 20 % of "
+          f"training), {s['eval']['success_rate']:.0%} on {s['eval']['episodes']} held-out "
+          f"episodes")
+    print(f"log: {args.out}/{s['shield']}/log.csv; comparison: {args.out}/train_rl.md and "
+          f"{args.out}/train_rl.png")
+
+
+def _teleop(args: argparse.Namespace) -> None:
+    from vunet_gym.teleop_keyboard import run_teleop
+
+    run_teleop(args.scenario, args.shield, args.mode, args.seed, args.fps)
+
 
 def add_shield_commands(sub: argparse._SubParsersAction) -> None:
     """Register the shield subcommands (eval-shield, train-rl, teleop) on ``sub``."""
+    from vunet_gym.eval_shield import DRIVERS, SCENARIOS, SHIELD_NAMES
+
+    shields = ("none", "vunet", "depth", "oracle")
+    ev = sub.add_parser(
+        "eval-shield", help="closed-loop evaluation: scenario x driver x shield on held-out "
+        "buildings (resumable: rerun the same command to finish it)",
+        description="Drive seeded episodes with scripted teleoperators and report collisions, "
+        "falls, collisions avoided, false stops, alarm lead time, distance and time to goal. "
+        f"Shield defaults: {SHIELD_KWARGS_HELP}.")
+    ev.add_argument("--out", default="out/eval_shield", help="output folder "
+                    "(default: out/eval_shield)")
+    ev.add_argument("--scenarios", type=_csv(tuple(SCENARIOS)), default=tuple(SCENARIOS),
+                    help="comma-separated (default: all: Static,Pedestrians,Crossing)")
+    ev.add_argument("--drivers", type=_csv(DRIVERS), default=DRIVERS,
+                    help="comma-separated (default: careful,reckless,noisy)")
+    ev.add_argument("--shields", type=_csv(SHIELD_NAMES), default=SHIELD_NAMES,
+                    help="comma-separated (default: none,vunet,depth,oracle; vunet needs the "
+                    "shipped weights)")
+    ev.add_argument("--episodes", type=int, default=20, help="episodes per cell (default: 20)")
+    ev.add_argument("--max-steps", type=int, default=150,
+                    help="control periods of 1/3 s per episode (default: 150 = 50 s)")
+    ev.add_argument("--seed", type=int, default=0,
+                    help="episode i uses seed 1000 * SEED + i (default: 0)")
+    ev.add_argument("--mode", choices=("multipath", "early_warning"), default="multipath",
+                    help="shield mode (default: multipath)")
+    ev.add_argument("--p-min", type=float, default=None, help="traversable-probability "
+                    "threshold (default: the paper's 0.5)")
+    ev.add_argument("--depth-threshold", type=float, default=None,
+                    help="depth shield corridor length in metres (default: fit on validation "
+                    "buildings, cached in OUT/depth_threshold.json)")
+    ev.add_argument("--fit-frames", type=int, default=600,
+                    help="validation frames for the depth threshold fit (default: 600)")
+    ev.add_argument("--workers", type=int, default=1,
+                    help="processes, one cell each (default: 1)")
+    ev.set_defaults(func=_eval_shield)
+
+    rl = sub.add_parser(
+        "train-rl", help="PPO goal reaching with a shield in the loop (resumable)",
+        description="Stable-Baselines3 PPO; the policy sees goal distance/bearing, the measured "
+        "twist and a coarse depth range scan; the shield sees the camera. Logs cumulative cost "
+        "(collisions + falls), return and success, and compares every run under OUT.")
+    rl.add_argument("--shield", choices=shields, default="none",
+                    help="shield in the loop (default: none)")
+    rl.add_argument("--steps", type=int, default=8000,
+                    help="environment steps of 1/3 s, rounded up to whole PPO rollouts of 512 "
+                    "(default: 8000)")
+    rl.add_argument("--out", default="out/rl", help="runs go in OUT/<shield>/ (default: out/rl)")
+    rl.add_argument("--seed", type=int, default=0, help="seed (default: 0)")
+    rl.add_argument("--scenario", choices=tuple(SCENARIOS), default="Static",
+                    help="environment (default: Static)")
+    rl.add_argument("--mode", choices=("multipath", "early_warning"), default="multipath",
+                    help="shield mode (default: multipath)")
+    rl.add_argument("--intervention-penalty", type=float, default=0.0,
+                    help="reward subtracted per intervened step (default: 0)")
+    rl.add_argument("--eval-episodes", type=int, default=10,
+                    help="held-out episodes for the final success rate (default: 10)")
+    rl.set_defaults(func=_train_rl)
+
+    tp = sub.add_parser(
+        "teleop", help="drive with the keyboard, shield in the loop (needs pygame and a display)",
+        description="Arrow keys: up = 0.5 m/s forward, down = 0.15 m/s reverse, left/right = "
+        "turn at 0.8 rad/s; space stops, r resets, q or Esc quits.")
+    tp.add_argument("--scenario", choices=tuple(SCENARIOS), default="Crossing",
+                    help="environment (default: Crossing)")
+    tp.add_argument("--shield", choices=shields, default="vunet", help="(default: vunet)")
+    tp.add_argument("--mode", choices=("multipath", "early_warning"), default="multipath",
+                    help="shield mode (default: multipath)")
+    tp.add_argument("--seed", type=int, default=0, help="episode seed (default: 0)")
+    tp.add_argument("--fps", type=float, default=3.0,
+                    help="control rate in Hz (default: 3, the env's)")
+    tp.set_defaults(func=_teleop)

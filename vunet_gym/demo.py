@@ -4,10 +4,9 @@ from __future__ import annotations
 
 import os
 
+import cv2
 import numpy as np
 from tqdm import tqdm
-
-import cv2
 
 from vunet_gym.envs.camera import VIEWS
 from vunet_gym.envs.drivers import Driver

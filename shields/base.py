@@ -1,0 +1,197 @@
+"""``Shield``: the wrapper every shield shares; subclasses only say how candidate paths score.
+
+A shield sits between a driver (teleoperator or policy) and the env. Each ``step(action)``
+(= ``apply(assess(action))``):
+
+1. builds the candidate twist sequences (rows, horizon, 2): early warning scores one row, the
+   riskiest future; multi-path scores the proposed action held for ``horizon`` periods followed
+   by the ``paths`` fixed paths LL, L, C, R, RR (all in one batch);
+2. asks the subclass for traversable probabilities (rows, horizon + 1) (see ``decision``);
+3. decides (``decision.decide_*``), steps the env with the executed action, subtracts the
+   optional intervention penalty from the reward and adds ``info["shield"]``.
+
+Fail safe: if scoring raises or returns NaN, the wrong shape, or values outside [0, 1], the shield
+stops (see ``decision.stop_action``) and reports the reason in ``info["shield"]["failure"]``.
+Reversing faster than ``max_reverse`` is stopped too: the camera cannot see behind.
+
+``info["shield"]`` (deterministic, no wall-clock times): ``mode``; ``proposed`` and ``executed``
+(2,) float32 [v m/s, omega rad/s]; ``source`` ("proposed", a path name, or "stop");
+``intervened`` (executed != proposed), ``alarm``, ``stop`` (bool); ``failure`` ("" when none);
+``rows`` (names of the scored candidates), ``twists`` (rows, 2) their commands and
+``probabilities`` (rows, horizon + 1) float32, NaN after a failure and for rows a lazy shield
+did not need. ``info["cost"]`` is 1.0 on a collision or fall (Safety-Gymnasium).
+
+Observations, action space and the env's random stream pass through untouched; a shield's own
+randomness (if any) comes from ``self.rng``, seeded from ``seed`` and the reset seed.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from vunet_gym.shields import decision as dc
+
+MODES = ("early_warning", "multipath")
+STOP_STEPS = {"early_warning": 2, "multipath": 1}
+"""Default stop windows. Early warning: the paper's p(t) .. p(t + 2). Multi-path: p(t), p(t + 1),
+as a view is traversable when ~0.6 m ahead of it is free, the window then covers ~0.77 m at
+0.5 m/s, close to the 0.67 m of the 4-period look-ahead; with p(t + 2) (~0.93 m), in a short
+check with the reckless driver, even the oracle stopped or steered on 23 % of steps whose
+proposal was collision-free for 4 periods (6 % with p(t + 1)), for the same collisions avoided."""
+
+
+class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
+    """Base class of the shields: decision logic, fail safe, info and reward penalty.
+
+    Args:
+        env: a vunet_gym env (or a wrapper of one) with Dict observations ``image``,
+            ``prev_image``, ``twist``, and a Box [v, omega] action.
+        mode: "early_warning" (alarm / emergency stop on the riskiest future) or "multipath"
+            (keep the proposed action, else steer along the safest path, else stop).
+        p_min: traversable-probability threshold (the paper's 0.5).
+        horizon: predicted control periods per path (the paper's 4, 1/3 s each).
+        v_max: linear velocity of the virtual paths, m/s (the paper's 0.5).
+        w0: angular step between multi-path paths, rad/s (the paper's 0.5).
+        paths: number of multi-path paths, odd (the paper's 5).
+        stop_steps: the stop window p(t) .. p(t + stop_steps); None = ``STOP_STEPS[mode]``.
+        turn_on_stop: a stop keeps the proposed omega (True) or is a full stop (False).
+        max_reverse: fastest reversing passed, m/s; the camera looks ahead only, so a proposal
+            reversing faster is stopped (default 0.05: joypad noise around v = 0 passes).
+        intervention_penalty: subtracted from the reward on every intervened step.
+        seed: seed of the shield's own generator ``self.rng``.
+    """
+
+    lazy_paths = False
+    """Multi-path: score the five paths only when the proposed action is unsafe (for shields
+    whose rows cost the same one by one as batched); unscored rows are NaN in the info."""
+
+    def __init__(self, env: gym.Env, mode: str = "multipath", p_min: float = 0.5,
+                 horizon: int = 4, v_max: float = 0.5, w0: float = 0.5, paths: int = 5,
+                 stop_steps: int | None = None, turn_on_stop: bool = True,
+                 max_reverse: float = 0.05, intervention_penalty: float = 0.0,
+                 seed: int = 0) -> None:
+        gym.utils.RecordConstructorArgs.__init__(  # for env.spec; a subclass records first
+            self, mode=mode, p_min=p_min, horizon=horizon, v_max=v_max, w0=w0, paths=paths,
+            stop_steps=stop_steps, turn_on_stop=turn_on_stop, max_reverse=max_reverse,
+            intervention_penalty=intervention_penalty, seed=seed)
+        gym.Wrapper.__init__(self, env)
+        if mode not in MODES:
+            raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+        if not 0.0 <= p_min <= 1.0:
+            raise ValueError(f"p_min must be in [0, 1], got {p_min}")
+        stop_steps = STOP_STEPS[mode] if stop_steps is None else stop_steps
+        if horizon < 1 or not 0 <= stop_steps <= horizon:
+            raise ValueError(f"need horizon >= 1 and 0 <= stop_steps <= horizon, got "
+                             f"horizon={horizon}, stop_steps={stop_steps}")
+        if not w0 > 0.0:
+            raise ValueError(f"w0 must be > 0 rad/s, got {w0}")
+        if not 0.0 < v_max <= float(env.action_space.high[0]):
+            raise ValueError(f"v_max must be in (0, {env.action_space.high[0]}] m/s, got {v_max}")
+        self.mode, self.p_min, self.horizon, self.v_max = mode, p_min, horizon, v_max
+        self.stop_steps, self.turn_on_stop = stop_steps, turn_on_stop
+        self.max_reverse = max_reverse
+        self.intervention_penalty = intervention_penalty
+        self.path_names = dc.path_names(paths)
+        self.path_twists = dc.multipath_twists(paths, v_max, w0)
+        self._seed = seed
+        self.rng = np.random.default_rng(seed)
+        self._obs: dict[str, np.ndarray] | None = None
+
+    # ------------------------------------------------------------------ subclass hook
+    def _probabilities(self, obs: dict[str, np.ndarray], twists: np.ndarray) -> np.ndarray:
+        """Traversable probabilities (rows, H + 1) of the twist sequences ``twists``
+        (rows, H, 2) [v m/s, omega rad/s] from the current observation."""
+        raise NotImplementedError
+
+    # ------------------------------------------------------------------ gym API
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        if seed is not None:
+            self.rng = np.random.default_rng([self._seed, seed])
+        obs, info = self.env.reset(seed=seed, options=options)
+        self._obs = obs
+        return obs, info
+
+    def step(self, action):
+        return self.apply(self.assess(action))
+
+    def apply(self, verdict: dict[str, Any]):
+        """Step the env with ``verdict["executed"]`` (a verdict from :meth:`assess` on the
+        current observation): ``step`` is ``apply(assess(action))``, split so that a caller can
+        look at the verdict before the world moves on."""
+        obs, reward, terminated, truncated, info = self.env.step(verdict["executed"])
+        reward = float(reward) - self.intervention_penalty * verdict["intervened"]
+        info = dict(info)
+        info.setdefault("cost", float(info.get("collision", False) or info.get("fall", False)))
+        info["shield"] = verdict
+        self._obs = obs
+        return obs, reward, terminated, truncated, info
+
+    def assess(self, action, obs: dict[str, np.ndarray] | None = None) -> dict[str, Any]:
+        """Decide on ``action`` (2,) [v m/s, omega rad/s] without stepping, from the last
+        observation (or ``obs``, one of the env's): the ``info["shield"]`` dict (module
+        docstring) that ``step`` would report. Privileged shields read the env's current state."""
+        obs = self._obs if obs is None else obs
+        if obs is None:
+            raise RuntimeError("call reset() before step() or assess()")
+        proposed = self._check_action(action)
+        rows, twists = self.candidates(proposed)
+        if self.mode == "multipath" and self.lazy_paths:
+            p, failure = self._score(obs, twists[:1])
+            if not failure and dc.unsafe(p, self.p_min, self.stop_steps)[0]:
+                p_paths, failure = self._score(obs, twists[1:])
+            else:
+                p_paths = np.full((len(twists) - 1, self.horizon + 1), np.nan, np.float32)
+            p = np.concatenate([p, p_paths])
+        else:
+            p, failure = self._score(obs, twists)
+        if failure or proposed[0] < -self.max_reverse:
+            choice = dc.Decision(dc.stop_action(proposed, self.turn_on_stop), "stop", False, True)
+        elif self.mode == "early_warning":
+            choice = dc.decide_early_warning(p, proposed, self.p_min, self.stop_steps,
+                                             self.turn_on_stop)
+        else:
+            choice = dc.decide_multipath(p[0], p[1:], self.path_twists, self.path_names,
+                                         proposed, self.p_min, self.stop_steps,
+                                         self.turn_on_stop)
+        return {
+            "mode": self.mode, "proposed": proposed, "executed": choice.executed,
+            "source": choice.source, "intervened": not np.array_equal(choice.executed, proposed),
+            "alarm": choice.alarm, "stop": choice.stop, "failure": failure, "rows": rows,
+            "twists": twists[:, 0].astype(np.float32), "probabilities": p,
+        }
+
+    # ------------------------------------------------------------------ helpers
+    def candidates(self, proposed: np.ndarray) -> tuple[tuple[str, ...], np.ndarray]:
+        """Names and twist sequences (rows, H, 2) scored for the ``proposed`` action (2,)."""
+        if self.mode == "early_warning":
+            rows, first = ("riskiest",), dc.riskiest_twist(proposed, self.v_max)[None]
+        else:
+            rows = ("proposed", *self.path_names)
+            first = np.concatenate([np.asarray(proposed, np.float64)[None], self.path_twists])
+        return rows, np.repeat(first[:, None, :], self.horizon, axis=1)
+
+    def _score(self, obs: dict[str, np.ndarray], twists: np.ndarray) -> tuple[np.ndarray, str]:
+        shape = (len(twists), self.horizon + 1)
+        try:
+            p = np.asarray(self._probabilities(obs, twists), np.float32)
+        except Exception as e:  # noqa: BLE001  (fail safe: any prediction error means stop)
+            return np.full(shape, np.nan, np.float32), f"{type(e).__name__}: {e}"
+        if p.shape != shape:
+            return (np.full(shape, np.nan, np.float32),
+                    f"probabilities of shape {p.shape}, expected {shape}")
+        if not np.all(np.isfinite(p)):
+            return p, "NaN or inf probability"
+        if p.min() < 0.0 or p.max() > 1.0:
+            return p, f"probability outside [0, 1] ({p.min():.3g} .. {p.max():.3g})"
+        return p, ""
+
+    def _check_action(self, action) -> np.ndarray:
+        a = np.asarray(action, np.float32)
+        if a.shape != (2,):
+            raise ValueError(f"action must have shape (2,) [v, omega], got shape {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"action contains NaN or inf: {a.tolist()}")
+        space = self.env.action_space
+        return np.clip(a, space.low, space.high).astype(np.float32)

@@ -1,0 +1,124 @@
+"""The shields' decision rules (the paper's assisted-teleoperation applications), in NumPy.
+
+Every shield scores candidate twist sequences with traversable probabilities ``p`` of shape
+(rows, horizon + 1): column 0 is p(t), the current view (the same for every row), column k is
+p(t + k), the view after holding the row's twist for k control periods. These functions turn
+the scores into the executed action; they know nothing about how the scores were made.
+
+Windows: a path is *unsafe* if one of p(t) .. p(t + stop_steps) is below ``p_min`` and *warns*
+if one of p(t + stop_steps + 1) .. p(t + horizon) is. Early warning uses the paper's
+``stop_steps`` = 2 (stop on p(t), p(t + 1), p(t + 2); alarm on p(t + 3), p(t + 4)).
+
+Stopping sets the linear velocity to 0. With ``turn_on_stop`` (default) the proposed angular
+velocity is kept: the robot's disc turning about its own centre sweeps no new floor, and a driver
+(or a policy) stopped facing a wall can still turn away. ``turn_on_stop=False`` is the paper's
+full emergency stop, [0, 0].
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+W_MAX = 1.0  # rad/s, the robot's angular velocity limit
+
+
+def path_names(paths: int) -> tuple[str, ...]:
+    """Names of ``paths`` (odd) multi-path candidates, left to right: LL, L, C, R, RR for 5."""
+    if paths < 1 or paths % 2 == 0:
+        raise ValueError(f"paths must be a positive odd number, got {paths}")
+    half = paths // 2
+    return tuple("L" * (half - i) if i < half else "R" * (i - half) if i > half else "C"
+                 for i in range(paths))
+
+
+def multipath_twists(paths: int, v_max: float, w0: float) -> np.ndarray:
+    """(paths, 2) [v m/s, omega rad/s]: v_max and omega in {.., 2 w0, w0, 0, -w0, -2 w0, ..}."""
+    half = paths // 2
+    omegas = w0 * np.arange(half, -half - 1, -1, dtype=np.float64)
+    if np.abs(omegas).max() > W_MAX + 1e-9:
+        raise ValueError(f"paths={paths} and w0={w0} give |omega| = {np.abs(omegas).max():.2f} "
+                         f"rad/s, above the robot's limit {W_MAX}")
+    path_names(paths)
+    return np.stack([np.full(paths, v_max), omegas], axis=1)
+
+
+def riskiest_twist(proposed: np.ndarray, v_max: float, eps: float = 1e-3) -> np.ndarray:
+    """The early-warning virtual twist (2,) [v_max, v_max / r_c] from the proposed [v_c, omega_c].
+
+    r_c = v_c / omega_c is the teleoperator's turning radius, signed like omega (> 0 = turning
+    left). Following the authors' node (original-code.md 3.1): straight if |omega_c| < eps or when
+    reversing (v_c < 0); the tightest turn (+-1 rad/s) when turning on the spot (|v_c| < eps);
+    else omega = v_max / r_c = v_max * omega_c / v_c, clipped to +-1 rad/s. (The node scales its
+    joystick's v by 2.5 first; here commands are already in m/s.)
+    """
+    v, w = float(proposed[0]), float(proposed[1])
+    if abs(w) < eps or v <= -eps:
+        omega = 0.0
+    elif abs(v) < eps:
+        omega = float(np.sign(w)) * W_MAX
+    else:
+        omega = float(np.clip(v_max * w / v, -W_MAX, W_MAX))
+    return np.array([v_max, omega])
+
+
+@dataclass(frozen=True)
+class Decision:
+    """The executed action (2,) float32, which candidate it came from ("proposed", a path name or
+    "stop"), and the alarm and stop flags."""
+
+    executed: np.ndarray
+    source: str
+    alarm: bool
+    stop: bool
+
+
+def stop_action(proposed: np.ndarray, turn_on_stop: bool) -> np.ndarray:
+    """[0, omega_proposed] with ``turn_on_stop``, else [0, 0] (float32)."""
+    return np.array([0.0, proposed[1] if turn_on_stop else 0.0], np.float32)
+
+
+def unsafe(p: np.ndarray, p_min: float, stop_steps: int) -> np.ndarray:
+    """(rows,) bool: some p(t) .. p(t + stop_steps) below ``p_min``; ``p`` is (rows, H + 1)."""
+    return np.any(p[:, : stop_steps + 1] < p_min, axis=1)
+
+
+def warns(p: np.ndarray, p_min: float, stop_steps: int) -> np.ndarray:
+    """(rows,) bool: some p(t + stop_steps + 1) .. p(t + H) below ``p_min``."""
+    return np.any(p[:, stop_steps + 1:] < p_min, axis=1)
+
+
+def decide_early_warning(p: np.ndarray, proposed: np.ndarray, p_min: float, stop_steps: int,
+                         turn_on_stop: bool) -> Decision:
+    """Early obstacle detection: ``p`` (1, H + 1) scores the riskiest future. Emergency stop if
+    it is unsafe, alarm if it warns, else the proposed action passes."""
+    stop = bool(unsafe(p, p_min, stop_steps)[0])
+    alarm = bool(warns(p, p_min, stop_steps)[0])
+    if stop:
+        return Decision(stop_action(proposed, turn_on_stop), "stop", alarm, True)
+    return Decision(np.asarray(proposed, np.float32), "proposed", alarm, False)
+
+
+def decide_multipath(p_proposed: np.ndarray, p_paths: np.ndarray, twists: np.ndarray,
+                     names: tuple[str, ...], proposed: np.ndarray, p_min: float, stop_steps: int,
+                     turn_on_stop: bool) -> Decision:
+    """Multi-path steering.
+
+    ``p_proposed`` (H + 1,) scores the proposed action held for H periods, ``p_paths`` (P, H + 1)
+    the paths with commands ``twists`` (P, 2). Keep the proposed action if it is safe; else take
+    the safe path with the highest minimum probability over the predicted steps (ties: the one
+    whose omega is closest to the proposed omega); else stop. Alarm when the proposed action is
+    unsafe or warns.
+    """
+    mine = np.asarray(p_proposed)[None]
+    alarm = bool(unsafe(mine, p_min, stop_steps)[0] or warns(mine, p_min, stop_steps)[0])
+    if not unsafe(mine, p_min, stop_steps)[0]:
+        return Decision(np.asarray(proposed, np.float32), "proposed", alarm, False)
+    safe = ~unsafe(p_paths, p_min, stop_steps)
+    if not safe.any():
+        return Decision(stop_action(proposed, turn_on_stop), "stop", alarm, True)
+    worst = np.where(safe, p_paths[:, 1:].min(axis=1), -np.inf)
+    deviation = np.abs(twists[:, 1] - proposed[1])
+    best = int(np.lexsort((deviation, -worst))[0])
+    return Decision(twists[best].astype(np.float32), names[best], alarm, False)

@@ -1,0 +1,83 @@
+"""Closed-loop evaluation: lead time and summary metrics, the reckless driver's reference runs,
+and a tiny resumable grid."""
+
+import json
+import os
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from vunet_gym.envs.drivers import Driver
+
+import vunet_gym  # noqa: F401  (registers the ids)
+from vunet_gym.eval_shield import (
+    EvalConfig,
+    PersistentReckless,
+    lead_time,
+    run_eval,
+    summarise,
+)
+
+
+def record(seed, violation=None, first=None, warn=(), steps=30, success=False, false_stops=0):
+    return {"seed": seed, "steps": steps, "collision": violation is not None, "fall": False,
+            "success": success, "violation_step": violation, "distance": 1.0,
+            "interventions": int(first is not None), "stops": 0, "steers": 0, "alarms": 0,
+            "false_stops": false_stops, "failures": 0, "first_intervention": first,
+            "warn_steps": list(warn)}
+
+
+def test_lead_time():
+    # warned from step 6, stopped at step 8; the unshielded run collided during step 10
+    assert lead_time(record(0, first=8, warn=[2, 6, 7, 8, 9]), 10) == pytest.approx(5 / 3)
+    assert lead_time(record(0, warn=[8, 9, 10], violation=10), 10) == pytest.approx(1.0)
+    assert lead_time(record(0, warn=[3, 4], violation=10), 10) is None  # warning over: a miss
+
+
+def test_summarise_against_the_unshielded_reference():
+    reference = [record(0, violation=10), record(1, violation=5), record(2)]
+    shielded = [record(0, first=8, warn=[7, 8]), record(1, violation=5, warn=[]),
+                record(2, first=3, warn=[3], false_stops=1, success=True, steps=12)]
+    s = summarise(shielded, reference)
+    assert s["violations"] == 1 and s["avoided"] == pytest.approx(0.5)
+    assert s["lead_times"] == 1 and s["lead_misses"] == 1
+    assert s["lead_time_s"] == pytest.approx(4 / 3)
+    assert s["false_stop_rate"] == pytest.approx(1 / 72)
+    assert s["time_to_goal_s"] == pytest.approx(4.0) and s["success_rate"] == pytest.approx(1 / 3)
+
+
+def test_persistent_reckless_matches_reckless_until_held():
+    env = gym.make("vunet_gym/Static-v0", buildings=[3])
+    env.reset(seed=2)
+    plain, persistent = Driver("reckless", seed=2), PersistentReckless(2)
+    for _ in range(5):
+        a = plain(env)
+        np.testing.assert_array_equal(a, persistent(env))
+        if env.step(a)[2]:
+            break
+    env.close()
+
+
+def test_tiny_grid_writes_tables_and_resumes(tmp_path, monkeypatch):
+    import vunet_gym.eval_shield as ev
+
+    monkeypatch.setattr(ev, "held_out_buildings", lambda: [3])
+    cfg = EvalConfig(out=str(tmp_path), scenarios=("Static",), drivers=("reckless",),
+                     shields=("none", "depth"), episodes=2, max_steps=15, depth_threshold=0.6)
+    report = run_eval(cfg)
+    by = {r["shield"]: r for r in report["results"]}
+    assert by["none"]["violations"] >= 1 and by["depth"]["avoided"] is not None
+    for name in ("results.json", "results.md", "eval_shield.png"):
+        assert os.path.getsize(tmp_path / name) > 0
+    cell = tmp_path / "cells" / "Static-reckless-depth.json"
+    data = json.loads(cell.read_text())
+    assert data["complete"] and len(data["episodes"]) == 2
+    data["episodes"][1]["distance"] = 123.0  # a finished episode is not run again
+    cell.write_text(json.dumps(data))
+    again = {r["shield"]: r for r in run_eval(cfg)["results"]}
+    assert again["depth"]["distance_m"] == pytest.approx((data["episodes"][0]["distance"]
+                                                          + 123.0) / 2)
+    with pytest.raises(ValueError, match="made with"):
+        run_eval(EvalConfig(**{**cfg.__dict__, "max_steps": 16}))
+    fewer = run_eval(EvalConfig(**{**cfg.__dict__, "episodes": 1}))["results"]
+    assert all(r["episodes"] == 1 for r in fewer)

@@ -1,0 +1,301 @@
+"""The shields: decision rules with stub predictors, fail safe, info contract, checkers, RNG,
+vectorised envs and a closed-loop collision the privileged and depth shields prevent."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env as gym_check_env
+from stable_baselines3.common.env_checker import check_env as sb3_check_env
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+from vunet_gym.shields import DepthShield, OracleShield, VUNetShield, riskiest_twist
+from vunet_gym.shields.decision import multipath_twists, path_names
+
+import vunet_gym  # noqa: F401  (registers the ids)
+
+FAST = {"buildings": [3]}
+MARK = 200  # pixel [0, 0, 0] of a stub prediction; the fisheye's corner is black in real frames
+
+
+class StubVUNet:
+    """Predictions that carry their twist and step in pixel (0, 0): (MARK, v, omega, step)."""
+
+    def __init__(self) -> None:
+        self.calls: list[np.ndarray] = []
+
+    def predict(self, prev, cur, prev_twist, twists):
+        assert prev.shape == cur.shape == (128, 128, 3) and prev_twist.shape == (2,)
+        self.calls.append(np.array(twists))
+        out = np.zeros((*twists.shape[:2], *cur.shape), np.uint8)
+        out[..., 0, 0, 0] = MARK
+        out[..., 0, 0, 1] = np.round(twists[..., 0] * 100 + 100).astype(np.uint8)
+        out[..., 0, 0, 2] = np.round(twists[..., 1] * 100 + 100).astype(np.uint8)
+        out[..., 0, 1, 0] = np.arange(1, twists.shape[1] + 1)
+        return out
+
+
+class StubGONet:
+    """p = ``future(v, omega, step)`` for stub predictions, ``now`` for real frames."""
+
+    def __init__(self, future, now: float = 0.9) -> None:
+        self.future, self.now = future, now
+
+    def traversability(self, images):
+        p = []
+        for im in images:
+            if im[0, 0, 0] != MARK:
+                p.append(self.now)
+                continue
+            v, w = (float(im[0, 0, 1]) - 100) / 100, (float(im[0, 0, 2]) - 100) / 100
+            p.append(self.future(v, w, int(im[0, 1, 0])))
+        return np.array(p)
+
+
+def shielded(future, mode="multipath", now=0.9, env_id="vunet_gym/Static-v0", **kw):
+    env = gym.make(env_id, **FAST)
+    shield = VUNetShield(env, mode=mode, vunet=StubVUNet(), gonet=StubGONet(future, now), **kw)
+    shield.reset(seed=0)
+    return shield
+
+
+def step(shield, action):
+    return shield.step(np.array(action, np.float32))[4]["shield"]
+
+
+# ---------------------------------------------------------------------------- decision rules
+def test_paths_and_riskiest_future():
+    assert path_names(5) == ("LL", "L", "C", "R", "RR")
+    np.testing.assert_allclose(multipath_twists(5, 0.5, 0.5)[:, 1], [1.0, 0.5, 0.0, -0.5, -1.0])
+    with pytest.raises(ValueError, match="omega"):
+        multipath_twists(7, 0.5, 0.5)
+    np.testing.assert_allclose(riskiest_twist(np.array([0.25, 0.1]), 0.5), [0.5, 0.2])  # r_c 2.5 m
+    np.testing.assert_allclose(riskiest_twist(np.array([0.2, -0.8]), 0.5), [0.5, -1.0])  # clipped
+    np.testing.assert_allclose(riskiest_twist(np.array([0.0, 0.3]), 0.5), [0.5, 1.0])  # on the spot
+    np.testing.assert_allclose(riskiest_twist(np.array([-0.2, 0.3]), 0.5), [0.5, 0.0])  # reversing
+    np.testing.assert_allclose(riskiest_twist(np.array([0.4, 0.0]), 0.5), [0.5, 0.0])
+
+
+def test_early_warning_alarm_and_emergency_stop_timing():
+    # a danger k steps ahead along the riskiest future: alarm at k = 3, 4; stop at k <= 2
+    for k, alarm, stop in [(4, True, False), (3, True, False), (2, False, True),
+                           (1, False, True), (5, False, False)]:
+        shield = shielded(lambda v, w, s, k=k: 0.1 if s == k else 0.95, mode="early_warning")
+        info = step(shield, [0.3, 0.15])
+        twists = shield.vunet.calls[-1]
+        assert twists.shape == (1, 4, 2)
+        np.testing.assert_allclose(twists[0], [[0.5, 0.25]] * 4)  # v_max, v_max / r_c
+        assert (info["alarm"], info["stop"]) == (alarm, stop)
+        expected = [0.0, 0.15] if stop else [0.3, 0.15]
+        np.testing.assert_allclose(info["executed"], expected)
+        assert info["intervened"] == stop
+        shield.close()
+
+
+def test_early_warning_current_frame_stops():
+    shield = shielded(lambda v, w, s: 0.9, mode="early_warning", now=0.2, turn_on_stop=False)
+    info = step(shield, [0.4, 0.3])
+    assert info["stop"] and info["source"] == "stop"
+    np.testing.assert_allclose(info["executed"], [0.0, 0.0])
+    shield.close()
+
+
+def test_multipath_keeps_a_safe_proposal_in_one_batch():
+    shield = shielded(lambda v, w, s: 0.9)
+    info = step(shield, [0.2, -0.3])
+    assert info["source"] == "proposed" and not info["intervened"] and not info["alarm"]
+    twists = shield.vunet.calls[-1]
+    assert len(shield.vunet.calls) == 1 and twists.shape == (6, 4, 2)  # proposed + 5 paths
+    np.testing.assert_allclose(twists[:, 0], [[0.2, -0.3]] + multipath_twists(5, 0.5, 0.5).tolist(),
+                               atol=1e-6)
+    assert info["rows"] == ("proposed", "LL", "L", "C", "R", "RR")
+    shield.close()
+
+
+def wall_ahead_right(v, w, step):
+    """Straight and right paths hit something from step 1; L is worse late on than LL."""
+    if w <= 0.1:
+        return 0.2 if step >= 1 else 0.9
+    return 0.8 if abs(w - 0.5) < 0.05 and step == 4 else 0.95 if w > 0.6 else 0.85
+
+
+def test_multipath_steers_to_the_safest_path():
+    shield = shielded(wall_ahead_right)
+    info = step(shield, [0.5, 0.0])
+    assert info["source"] == "LL" and info["intervened"] and info["alarm"] and not info["stop"]
+    np.testing.assert_allclose(info["executed"], [0.5, 1.0])
+    shield.close()
+
+
+def test_multipath_ties_go_to_the_path_closest_to_the_proposal():
+    shield = shielded(lambda v, w, s: 0.1 if abs(w - 0.3) < 0.05 else 0.9)
+    info = step(shield, [0.5, 0.3])
+    assert info["source"] == "L"  # L (0.5) and C (0.0) both safe; 0.5 is nearer 0.3
+    shield.close()
+
+
+def test_multipath_stops_when_no_path_is_safe():
+    shield = shielded(lambda v, w, s: 0.3)
+    info = step(shield, [0.5, 0.4])
+    assert info["source"] == "stop" and info["stop"] and info["intervened"]
+    np.testing.assert_allclose(info["executed"], [0.0, 0.4])  # turning on the spot is allowed
+    shield.close()
+
+
+def test_turning_on_the_spot_is_never_an_intervention():
+    shield = shielded(lambda v, w, s: 0.3)
+    info = step(shield, [0.0, -0.7])
+    assert info["stop"] and not info["intervened"]
+    shield.close()
+
+
+# ---------------------------------------------------------------------------- fail safe, info
+class Broken(StubVUNet):
+    def predict(self, *args):
+        raise RuntimeError("boom")
+
+
+@pytest.mark.parametrize("mode", ["early_warning", "multipath"])
+def test_fail_safe_on_error_and_nan(mode):
+    env = gym.make("vunet_gym/Static-v0", **FAST)
+    shield = VUNetShield(env, mode=mode, vunet=Broken(), gonet=StubGONet(lambda *a: 0.9))
+    shield.reset(seed=0)
+    info = step(shield, [0.5, 0.2])
+    assert info["stop"] and "RuntimeError: boom" in info["failure"]
+    np.testing.assert_allclose(info["executed"], [0.0, 0.2])
+    assert np.isnan(info["probabilities"]).all()
+    shield.vunet = StubVUNet()
+    shield.gonet = StubGONet(lambda *a: float("nan"))
+    info = step(shield, [0.5, 0.2])
+    assert info["stop"] and "NaN" in info["failure"]
+    shield.gonet = StubGONet(lambda *a: 0.9)
+    assert step(shield, [0.5, 0.2])["failure"] == ""
+    shield.close()
+
+
+def test_info_contract_penalty_and_bad_actions():
+    shield = shielded(lambda v, w, s: 0.3, intervention_penalty=0.5)
+    _, reward, _, _, info = shield.step(np.array([0.5, 0.0], np.float32))
+    s = info["shield"]
+    assert set(s) == {"mode", "proposed", "executed", "source", "intervened", "alarm", "stop",
+                      "failure", "rows", "twists", "probabilities"}
+    assert s["proposed"].dtype == s["executed"].dtype == np.float32
+    assert s["probabilities"].shape == (6, 5) and s["twists"].shape == (6, 2)
+    assert info["cost"] == 0.0 and s["intervened"]
+    plain = gym.make("vunet_gym/Static-v0", **FAST)
+    plain.reset(seed=0)
+    assert reward == pytest.approx(plain.step(s["executed"])[1] - 0.5)
+    with pytest.raises(ValueError, match="shape"):
+        shield.step(np.zeros(3, np.float32))
+    with pytest.raises(ValueError, match="NaN"):
+        shield.step(np.array([np.nan, 0.0], np.float32))
+    plain.close()
+    shield.close()
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning")  # wrapper, infinite goal bound, action range
+def test_env_checkers_pass_on_wrapped_envs():
+    for shield in (shielded(lambda v, w, s: 0.9),
+                   DepthShield(gym.make("vunet_gym/Static-v0", **FAST).unwrapped)):
+        gym_check_env(shield, skip_render_check=True)
+        sb3_check_env(shield, warn=True)
+        shield.close()
+
+
+@pytest.mark.parametrize("make", [
+    lambda env: OracleShield(env, mode="early_warning"),
+    lambda env: DepthShield(env, mode="early_warning"),
+], ids=["oracle", "depth-rendering-itself"])
+def test_env_random_stream_untouched(make):
+    """A zero proposal is never changed in early-warning mode (its stop is [0, 0] too), so with
+    and without the shield the world must evolve identically: same RNG, images, depth noise."""
+    runs = []
+    for wrap in (False, True):
+        env = gym.make("vunet_gym/Crossing-v0", **FAST)
+        env = make(env) if wrap else env
+        env.reset(seed=4)
+        for _ in range(3):
+            obs, *_ = env.step(np.zeros(2, np.float32))
+        world = env.unwrapped
+        runs.append((world.np_random.bit_generator.state, world.camera.rng.bit_generator.state,
+                     obs["image"]))
+        env.close()
+    assert runs[0][0] == runs[1][0] and runs[0][1] == runs[1][1]
+    np.testing.assert_array_equal(runs[0][2], runs[1][2])
+
+
+def make_depth_shielded():
+    return DepthShield(gym.make("vunet_gym/Static-v0", **FAST))
+
+
+@pytest.mark.parametrize("vec", [DummyVecEnv, SubprocVecEnv])
+def test_vectorised(vec):
+    venv = vec([make_depth_shielded, make_depth_shielded])
+    try:
+        venv.seed(0)
+        venv.reset()
+        for _ in range(3):
+            _, _, _, infos = venv.step(np.array([[0.5, 0.0], [0.2, 0.5]], np.float32))
+        assert all("shield" in info for info in infos)
+    finally:
+        venv.close()
+
+
+# ---------------------------------------------------------------------------- closed loop
+@pytest.mark.parametrize("wrap", [None, OracleShield, DepthShield], ids=["none", "oracle", "depth"])
+def test_driving_straight_at_a_wall(wrap):
+    """Seed 0 in building 3 faces a wall: full speed straight ahead hits it within 13 steps."""
+    env = gym.make("vunet_gym/Static-v0", **FAST)
+    env = wrap(env) if wrap else env
+    env.reset(seed=0)
+    hit, interventions = False, 0
+    for _ in range(14):
+        _, _, terminated, _, info = env.step(np.array([0.5, 0.0], np.float32))
+        hit |= info["collision"] or info["fall"]
+        interventions += info.get("shield", {}).get("intervened", False)
+        if terminated:
+            break
+    env.close()
+    assert hit == (wrap is None)
+    assert (interventions > 0) == (wrap is not None)
+
+
+def test_blind_reversing_is_stopped():
+    shield = shielded(lambda v, w, s: 0.9)
+    info = step(shield, [-0.3, 0.4])
+    assert info["stop"] and info["intervened"]
+    np.testing.assert_allclose(info["executed"], [0.0, 0.4])
+    assert not step(shield, [-0.03, 0.4])["intervened"]  # slow reversing (joypad noise) passes
+    shield.close()
+
+
+# ---------------------------------------------------------------------------- depth geometry
+def room(wall: float, h: int = 60, w: int = 80) -> np.ndarray:
+    """z-depth (h, w) of a floor and a wall ``wall`` metres ahead, seen from 0.46 m."""
+    t = (1.0 - (np.arange(h)[:, None] + 0.5) / h * 2.0) * np.tan(np.radians(22.5))
+    floor = np.where(t < 0, 0.46 / np.maximum(-t, 1e-9), np.inf)
+    return np.broadcast_to(np.minimum(floor, wall), (h, w)).astype(np.float32)
+
+
+def test_depth_points_corridor_and_paths():
+    from vunet_gym.envs.robot import RADIUS
+    from vunet_gym.shields.depth_shield import (
+        corridor_clearance,
+        depth_points,
+        fit_depth_threshold,
+        path_poses,
+    )
+
+    points, blind = depth_points(room(1.5), (58.0, 45.0))
+    assert not blind and len(points) > 0
+    np.testing.assert_allclose(points[:, 0], 1.5, atol=1e-5)  # the wall, not the floor
+    assert corridor_clearance(points, np.zeros(3)) == pytest.approx(1.5 - RADIUS, abs=1e-5)
+    hole = room(1.5)
+    hole[45:, :] *= 2.0  # the floor's far part drops away: seen below the floor
+    assert depth_points(hole, (58.0, 45.0))[0][:, 0].min() < 1.5
+    assert depth_points(np.zeros((60, 80), np.float32), (58.0, 45.0))[1]  # blank: too close
+    poses = path_poses(np.array([[[0.5, 0.0]] * 3, [[0.5, 1.0]] * 3]), 1 / 3)
+    np.testing.assert_allclose(poses[0, -1], [0.5, 0.0, 0.0], atol=1e-9)
+    end = poses[1, -1]  # an arc of radius 0.5 m through 1 rad
+    np.testing.assert_allclose(end, [0.5 * np.sin(1.0), 0.5 * (1 - np.cos(1.0)), 1.0], atol=1e-9)
+    depths = np.stack([room(d) for d in (0.8, 1.0, 1.4, 1.6)])
+    threshold, accuracy = fit_depth_threshold(depths, [False, False, True, True])
+    assert accuracy == 1.0 and 1.0 - RADIUS <= threshold < 1.4 - RADIUS

@@ -1,0 +1,343 @@
+"""``vunet-gym train-rl``: Stable-Baselines3 PPO on goal reaching, with a shield in the loop.
+
+Wrapping order: ``PolicyObservation(Shield(TimeLimit(env)))``. The shield sees the camera (the
+env's full observation); the policy sees a small vector built outside the shield
+(``PolicyObservation``): goal distance and bearing, the measured twist and a coarse range scan
+from the forward depth image. The task is the env's own reward (progress to the goal, a time
+penalty, -10 on a collision or fall, +10 at the goal) minus the shield's optional intervention
+penalty.
+
+Per run, under ``OUT/<shield>/``: ``log.csv`` (one row per episode: ``timesteps``, ``episode``,
+``return``, ``length``, ``success``, ``cost`` (collisions + falls), ``cumulative_cost``,
+``interventions``), ``summary.json``, ``model.zip`` and ``state.json`` (checkpoint, written
+atomically every ``checkpoint_every`` steps; rerunning the same command resumes from it). After
+each run, ``OUT/train_rl.png`` (cumulative cost and success against steps, every run found) and
+``OUT/train_rl.md`` (the comparison at equal steps) are rewritten.
+
+A run is deterministic for a given seed when not interrupted (a resumed run continues from
+the checkpoint with freshly reset episodes).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+from gymnasium import spaces
+from stable_baselines3 import PPO
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList, EveryNTimesteps
+from stable_baselines3.common.vec_env import DummyVecEnv
+from tqdm import tqdm
+
+from vunet_gym.datagen import building_splits
+from vunet_gym.eval_shield import SCENARIOS, write_json_atomic
+
+SCAN_BINS = 8
+SCAN_RANGE = 4.5  # metres, the depth camera's range
+GOAL_SCALE = 5.0  # metres: goal distances are divided by this
+
+
+class PolicyObservation(gym.ObservationWrapper):
+    """The policy's observation (5 + ``SCAN_BINS``,) float32 in [-2, 2]: goal distance / 5 m,
+    sin and cos of the goal bearing, v / 0.5 m/s, omega / 1 rad/s, and the nearest
+    obstacle in each of ``SCAN_BINS`` bearing sectors of the depth camera (left to right, metres
+    / 4.5, 1 = nothing within range, 0 = too close to see). Needs the env's ``depth``."""
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        if "depth" not in env.observation_space.spaces:
+            raise ValueError("PolicyObservation needs the depth observation: make the env with "
+                             "depth=True")
+        fov = env.unwrapped.camera.depth_fov_deg
+        self._fov = fov
+        self._edges = np.linspace(np.radians(fov[0]) / 2, -np.radians(fov[0]) / 2, SCAN_BINS + 1)
+        self.observation_space = spaces.Box(-2.0, 2.0, (5 + SCAN_BINS,), np.float32)
+
+    def observation(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        from vunet_gym.shields.depth_shield import depth_points
+
+        dist, bearing = (float(x) for x in obs["goal"])
+        v, w = (float(x) for x in obs["twist"])
+        scan = np.ones(SCAN_BINS)
+        points, blind = depth_points(obs["depth"], self._fov)
+        if blind:
+            scan[:] = 0.0
+        elif len(points):
+            angle = np.arctan2(points[:, 1], points[:, 0])
+            sector = np.clip(np.searchsorted(-self._edges, -angle) - 1, 0, SCAN_BINS - 1)
+            r = np.linalg.norm(points, axis=1) / SCAN_RANGE
+            np.minimum.at(scan, sector, np.minimum(r, 1.0))
+        head = [min(dist / GOAL_SCALE, 2.0), np.sin(bearing), np.cos(bearing), v / 0.5, w]
+        return np.clip(np.concatenate([head, scan]), -2.0, 2.0).astype(np.float32)
+
+
+@dataclass(frozen=True)
+class RLConfig:
+    """One training run."""
+
+    shield: str = "none"
+    steps: int = 8000
+    out: str = "out/rl"
+    seed: int = 0
+    scenario: str = "Static"
+    buildings: tuple[int, ...] | None = None  # None = the "train" split of the default data sets
+    mode: str = "multipath"
+    intervention_penalty: float = 0.0
+    goal_distance: tuple[float, float] = (1.5, 4.0)  # metres
+    max_episode_steps: int = 150
+    n_steps: int = 512
+    batch_size: int = 64
+    checkpoint_every: int = 1024
+    eval_episodes: int = 10
+
+
+def make_rl_env(cfg: RLConfig, split: str = "train", seed_offset: int = 0) -> gym.Env:
+    """The shielded goal-reaching env of ``cfg`` with the policy's observation, on
+    ``cfg.buildings`` or else the ``split`` buildings of the default data sets."""
+    from vunet_gym.shields import make_shield
+
+    buildings = list(cfg.buildings) if cfg.buildings else sorted(
+        b for b, s in building_splits(0, 40).items() if s == split)
+    env = gym.make(SCENARIOS[cfg.scenario], buildings=buildings, depth=True,
+                   goal_distance=tuple(cfg.goal_distance),
+                   max_episode_steps=cfg.max_episode_steps)
+    kwargs = {} if cfg.shield == "none" else {
+        "mode": cfg.mode, "intervention_penalty": cfg.intervention_penalty,
+        "seed": cfg.seed + seed_offset}
+    return PolicyObservation(make_shield(cfg.shield, env, **kwargs))
+
+
+class EpisodeLogger(BaseCallback):
+    """Appends one row per finished episode (return, success, cost, interventions) to ``rows``
+    and keeps the cumulative cost in ``self.cumulative``."""
+
+    def __init__(self, rows: list[dict[str, Any]], cumulative: float) -> None:
+        super().__init__()
+        self.rows, self.cumulative = rows, cumulative
+
+    def _on_training_start(self) -> None:
+        n = self.training_env.num_envs
+        self._ret, self._len = np.zeros(n), np.zeros(n, int)
+        self._cost, self._int = np.zeros(n), np.zeros(n, int)
+
+    def _on_step(self) -> bool:
+        rewards, dones = self.locals["rewards"], self.locals["dones"]
+        for i, info in enumerate(self.locals["infos"]):
+            self._ret[i] += rewards[i]
+            self._len[i] += 1
+            self._cost[i] += info.get("cost", 0.0)
+            self._int[i] += bool(info.get("shield", {}).get("intervened", False))
+            if dones[i]:
+                self.cumulative += self._cost[i]
+                self.rows.append({"timesteps": int(self.num_timesteps),
+                                  "episode": len(self.rows) + 1, "return": float(self._ret[i]),
+                                  "length": int(self._len[i]),
+                                  "success": bool(info.get("success", False)),
+                                  "cost": float(self._cost[i]),
+                                  "cumulative_cost": float(self.cumulative),
+                                  "interventions": int(self._int[i])})
+                self._ret[i] = self._len[i] = self._cost[i] = self._int[i] = 0
+        return True
+
+
+class Progress(BaseCallback):
+    """A tqdm bar over the run's timesteps, with the latest cumulative cost."""
+
+    def __init__(self, total: int, start: int, logger: EpisodeLogger, desc: str) -> None:
+        super().__init__()
+        self.bar = tqdm(total=total, initial=start, desc=desc, unit="step")
+        self.episodes = logger
+
+    def _on_step(self) -> bool:
+        self.bar.update(self.training_env.num_envs)
+        self.bar.set_postfix(cost=int(self.episodes.cumulative), episodes=len(self.episodes.rows),
+                             refresh=False)
+        return True
+
+    def _on_training_end(self) -> None:
+        self.bar.close()
+
+
+class Call(BaseCallback):
+    """Calls ``fn()`` whenever it is triggered (use under ``EveryNTimesteps``)."""
+
+    def __init__(self, fn: Callable[[], None]) -> None:
+        super().__init__()
+        self.fn = fn
+
+    def _on_step(self) -> bool:
+        self.fn()
+        return True
+
+
+def _run_key(config: dict[str, Any]) -> str:
+    """What must match to resume a run: the config less ``steps`` and ``eval_episodes``."""
+    return json.dumps({k: v for k, v in config.items() if k not in ("steps", "eval_episodes")},
+                      sort_keys=True)
+
+
+def _write_csv(path: str, rows: list[dict[str, Any]]) -> None:
+    buf = io.StringIO()
+    fields = ["timesteps", "episode", "return", "length", "success", "cost", "cumulative_cost",
+              "interventions"]
+    writer = csv.DictWriter(buf, fieldnames=fields)
+    writer.writeheader()
+    writer.writerows(rows)
+    tmp = path + ".tmp"
+    with open(tmp, "w") as f:
+        f.write(buf.getvalue())
+    os.replace(tmp, path)
+
+
+def evaluate_policy(model, cfg: RLConfig, episodes: int) -> dict[str, float]:
+    """Deterministic policy on held-out buildings (or ``cfg.buildings``) with the run's shield:
+    success rate and cost per episode."""
+    env = make_rl_env(cfg, split="test", seed_offset=10_000)
+    successes, costs = [], []
+    try:
+        for i in range(episodes):
+            obs, _ = env.reset(seed=10_000 + 1000 * cfg.seed + i)
+            done, cost, info = False, 0.0, {}
+            while not done:
+                action, _ = model.predict(obs, deterministic=True)
+                obs, _, terminated, truncated, info = env.step(action)
+                cost += info.get("cost", 0.0)
+                done = terminated or truncated
+            successes.append(bool(info.get("success", False)))
+            costs.append(cost)
+    finally:
+        env.close()
+    return {"success_rate": float(np.mean(successes)) if successes else 0.0,
+            "cost_per_episode": float(np.mean(costs)) if costs else 0.0,
+            "episodes": episodes}
+
+
+def train_rl(cfg: RLConfig, progress: bool = True) -> dict[str, Any]:
+    """Train (or resume) one PPO run; returns its summary (also ``OUT/<shield>/summary.json``)."""
+    if cfg.scenario not in SCENARIOS:
+        raise ValueError(f"scenario must be one of {tuple(SCENARIOS)}, got {cfg.scenario!r}")
+    run_dir = os.path.join(cfg.out, cfg.shield)
+    os.makedirs(run_dir, exist_ok=True)
+    model_path, state_path = (os.path.join(run_dir, n) for n in ("model.zip", "state.json"))
+    rows: list[dict[str, Any]] = []
+    cumulative = 0.0
+    venv = DummyVecEnv([lambda: make_rl_env(cfg)])
+    venv.seed(cfg.seed)
+    if os.path.exists(model_path) and os.path.exists(state_path):
+        with open(state_path) as f:
+            state = json.load(f)
+        if _run_key(state["config"]) != _run_key(asdict(cfg)):
+            raise ValueError(f"{run_dir} holds a run made with {state['config']}: use another "
+                             "--out (only --steps and --eval-episodes may change on resume)")
+        rows, cumulative = state["rows"], state["cumulative_cost"]
+        model = PPO.load(model_path, env=venv, device="cpu")
+    else:
+        torch.manual_seed(cfg.seed)
+        model = PPO("MlpPolicy", venv, n_steps=cfg.n_steps, batch_size=cfg.batch_size,
+                    seed=cfg.seed, device="cpu", verbose=0)
+    logger = EpisodeLogger(rows, cumulative)
+
+    def checkpoint() -> None:
+        model.save(model_path[:-4] + ".tmp.zip")
+        os.replace(model_path[:-4] + ".tmp.zip", model_path)
+        write_json_atomic(state_path, {"config": asdict(cfg), "timesteps": model.num_timesteps,
+                                       "rows": rows, "cumulative_cost": logger.cumulative})
+        _write_csv(os.path.join(run_dir, "log.csv"), rows)
+
+    start, done_before = time.perf_counter(), model.num_timesteps
+    remaining = cfg.steps - model.num_timesteps
+    if remaining > 0:
+        callbacks = [logger, EveryNTimesteps(cfg.checkpoint_every, Call(checkpoint))]
+        if progress:
+            callbacks.append(Progress(cfg.steps, model.num_timesteps, logger,
+                                      f"PPO {cfg.shield}"))
+        model.learn(remaining, callback=CallbackList(callbacks), reset_num_timesteps=False)
+    seconds = time.perf_counter() - start
+    checkpoint()
+    venv.close()
+    recent = rows[-max(len(rows) // 5, 1):]
+    summary = {
+        "shield": cfg.shield, "scenario": cfg.scenario, "seed": cfg.seed,
+        "timesteps": int(model.num_timesteps), "episodes": len(rows),
+        "cumulative_cost": logger.cumulative,
+        "training_success_rate_last_20pct": float(np.mean([r["success"] for r in recent]))
+        if rows else 0.0,
+        "steps_per_s": (model.num_timesteps - done_before) / seconds if seconds > 0 else None,
+        "eval": evaluate_policy(model, cfg, cfg.eval_episodes),
+    }
+    write_json_atomic(os.path.join(run_dir, "summary.json"), summary)
+    compare_runs(cfg.out)
+    return summary
+
+
+def _read_log(path: str) -> list[dict[str, float]]:
+    with open(path) as f:
+        return [{k: float(v == "True") if v in ("True", "False") else float(v)
+                 for k, v in row.items()} for row in csv.DictReader(f)]
+
+
+def cost_at(rows: list[dict[str, float]], steps: float) -> float:
+    """Cumulative cost after ``steps`` timesteps (the last episode ending by then)."""
+    done = [r["cumulative_cost"] for r in rows if r["timesteps"] <= steps]
+    return done[-1] if done else 0.0
+
+
+def compare_runs(out: str) -> dict[str, Any]:
+    """Rewrite ``OUT/train_rl.png`` and ``OUT/train_rl.md`` from every run under ``out``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    runs = {}
+    for name in sorted(os.listdir(out)):
+        log = os.path.join(out, name, "log.csv")
+        if os.path.exists(log) and os.path.exists(os.path.join(out, name, "summary.json")):
+            with open(os.path.join(out, name, "summary.json")) as f:
+                runs[name] = {"rows": _read_log(log), "summary": json.load(f)}
+    if not runs:
+        return {}
+    equal = min(r["summary"]["timesteps"] for r in runs.values())
+    fig, (ax_cost, ax_succ) = plt.subplots(1, 2, figsize=(10, 4))
+    for name, run in runs.items():
+        rows = run["rows"]
+        steps = [r["timesteps"] for r in rows]
+        ax_cost.plot(steps, [r["cumulative_cost"] for r in rows], label=name)
+        success = np.array([r["success"] for r in rows])
+        window = max(min(20, len(success)), 1)
+        rolling = np.convolve(success, np.ones(window) / window, mode="valid")
+        ax_succ.plot(steps[window - 1:], rolling, marker=".", label=name)
+    ax_cost.set(xlabel="timesteps", ylabel="cumulative collisions + falls",
+                title="cost during training")
+    ax_succ.set(xlabel="timesteps", ylabel="success (rolling 20 episodes)", title="success",
+                ylim=(-0.02, 1.02))
+    ax_cost.axvline(equal, color="grey", lw=0.8, ls="--")
+    ax_cost.legend()
+    fig.tight_layout()
+    plot = os.path.join(out, "train_rl.png")
+    fig.savefig(plot, dpi=110)
+    plt.close(fig)
+    lines = [f"# Shielded PPO (cost compared at {equal} steps)", "",
+             "| shield | steps | cost at equal steps | cumulative cost | steps/s | "
+             "training success (last 20 %) | eval success | eval cost / episode |",
+             "|---|---|---|---|---|---|---|---|"]
+    for name, run in runs.items():
+        s = run["summary"]
+        lines.append(f"| {name} | {s['timesteps']} | {cost_at(run['rows'], equal):.0f} | "
+                     f"{s['cumulative_cost']:.0f} | {s['steps_per_s'] or 0:.1f} | "
+                     f"{s['training_success_rate_last_20pct']:.0%} | "
+                     f"{s['eval']['success_rate']:.0%} | {s['eval']['cost_per_episode']:.2f} |")
+    md = os.path.join(out, "train_rl.md")
+    with open(md + ".tmp", "w") as f:
+        f.write("\n".join(lines) + "\n")
+    os.replace(md + ".tmp", md)
+    return {"plot": plot, "markdown": md, "equal_steps": equal}
