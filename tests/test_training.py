@@ -1,0 +1,158 @@
+"""Training loops on a tiny in-memory data set with the data-set contract (tiny, seeded)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+import torch
+import torch.nn.functional as F
+from torch.utils.data import Dataset
+
+from vunet_gym.models import DNet, GONetModel, SNet
+from vunet_gym.training import (
+    DNetTrainConfig,
+    GONetTrainConfig,
+    SNetTrainConfig,
+    train_dnet,
+    train_gonet,
+    train_snet,
+)
+
+SIZE = 32
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _one_thread():
+    """One intra-op thread: deterministic, and fast for tiny nets on a busy machine."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+class PanningWindows(Dataset):
+    """Windows of K frames of a smooth random texture panning ``shift`` px per frame.
+
+    Item i is generated from seed (seed, i): twist [0, omega] with omega = +1 (content moves
+    left by ``shift`` px per frame) or -1 (right); traversable = the window's first frame is
+    brighter than average. Same contract as the real data sets.
+    """
+
+    def __init__(self, n: int, k: int = 3, shift: int = 2, seed: int = 0) -> None:
+        self.n, self.k, self.shift, self.seed = n, k, shift, seed
+
+    def __len__(self) -> int:
+        return self.n
+
+    def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
+        g = torch.Generator().manual_seed(self.seed * 100_003 + i)
+        margin = self.shift * self.k
+        width = SIZE + 2 * margin
+        coarse = torch.rand(1, 3, SIZE // 8 + 2, width // 8 + 2, generator=g) * 2 - 1
+        texture = F.interpolate(coarse, size=(SIZE + 8, width + 8), mode="bicubic",
+                                align_corners=False)[0, :, 4:-4, 4:-4].clamp(-1, 1)
+        omega = 1.0 if torch.rand(1, generator=g) < 0.5 else -1.0
+        starts = [margin + int(omega) * self.shift * j for j in range(self.k)]
+        images = torch.stack([texture[:, :, s:s + SIZE] for s in starts])
+        twists = torch.tensor([[0.0, omega]] * self.k)
+        traversable = torch.full((self.k,), bool(images[0].mean() > 0))
+        return {"images": images, "twists": twists, "traversable": traversable}
+
+
+def _val_l1(model: SNet, data: PanningWindows, flip_omega: bool = False) -> float:
+    batch = [data[i] for i in range(len(data))]
+    images = torch.stack([b["images"] for b in batch])
+    twists = torch.stack([b["twists"] for b in batch])
+    src, tw, tgt = images[:, :-1].flatten(0, 1), twists[:, :-1].flatten(0, 1), images[:, 1:]
+    tgt = tgt.flatten(0, 1)
+    if flip_omega:
+        tw = tw * torch.tensor([1.0, -1.0])
+    with torch.no_grad():
+        return float((model.eval()(src, tw) - tgt).abs().mean() / 2)
+
+
+def test_tiny_snet_learns_a_known_shift_from_the_twist(tmp_path):
+    torch.manual_seed(0)
+    train, val = PanningWindows(800, seed=1), PanningWindows(32, seed=2)
+    model = SNet(8, SIZE)
+    config = SNetTrainConfig(out_dir=tmp_path, epochs=3, batch_size=8, lr=1e-3,
+                             progress=False)
+    result = train_snet(model, train, val, config)
+    identity = float(torch.stack([(val[i]["images"][1] - val[i]["images"][0]).abs().mean() / 2
+                                  for i in range(len(val))]).mean())
+    learned = _val_l1(model, val)
+    assert result.steps == 300 and len(result.history) == 3
+    assert result.best_val == pytest.approx(learned, rel=1e-4)
+    assert learned < 0.5 * identity  # far below "predict no motion"
+    assert _val_l1(model, val, flip_omega=True) > 3 * learned  # the twist decides the shift
+
+
+def _tiny_snet_run(out_dir, epochs: int) -> tuple[SNet, object]:
+    torch.manual_seed(0)
+    model = SNet(4, SIZE)
+    config = SNetTrainConfig(out_dir=out_dir, epochs=epochs, batch_size=4, lr=1e-3,
+                             max_steps_per_epoch=3, progress=False)
+    return model, train_snet(model, PanningWindows(24), PanningWindows(4, seed=5), config)
+
+
+def test_resume_continues_after_the_last_finished_epoch(tmp_path):
+    straight, straight_result = _tiny_snet_run(tmp_path / "straight", epochs=2)
+    _tiny_snet_run(tmp_path / "resumed", epochs=1)  # "killed" after epoch 1
+    ckpt = torch.load(tmp_path / "resumed" / "snet.ckpt.pt", weights_only=True)
+    assert ckpt["epoch"] == 1 and ckpt["global_step"] == 3
+    resumed, resumed_result = _tiny_snet_run(tmp_path / "resumed", epochs=2)
+    assert len(resumed_result.history) == 2 and resumed_result.steps == 6
+    assert resumed_result.history == straight_result.history
+    for a, b in zip(straight.state_dict().values(), resumed.state_dict().values(), strict=True):
+        assert torch.equal(a, b)
+    assert list((tmp_path / "resumed" / "tb" / "snet").glob("events.out.tfevents.*"))
+    assert not list((tmp_path / "resumed").glob("*.tmp"))
+
+
+@pytest.mark.parametrize("options", [{"gan_weight": 0.01}, {"bf16": True}])
+def test_snet_gan_variant_and_bf16_run(tmp_path, options):
+    torch.manual_seed(0)
+    model = SNet(4, SIZE, skips=True, sampling=False)
+    config = SNetTrainConfig(out_dir=tmp_path, epochs=1, batch_size=4, max_steps_per_epoch=2,
+                             progress=False, **options)
+    result = train_snet(model, PanningWindows(8), PanningWindows(4, seed=5), config)
+    row = result.history[0]
+    assert torch.isfinite(torch.tensor(list(row.values()))).all()
+    assert ("d_loss" in row) == ("gan_weight" in options)
+
+
+def test_dnet_trains_on_frames_through_a_frozen_snet(tmp_path):
+    torch.manual_seed(0)
+    snet, dnet = SNet(4, SIZE).eval(), DNet(4, SIZE)
+    before = [p.clone() for p in snet.parameters()]
+    config = DNetTrainConfig(out_dir=tmp_path, epochs=2, batch_size=4, max_steps_per_epoch=2,
+                             flip=True, progress=False)
+    result = train_dnet(dnet, snet, PanningWindows(8, k=4), PanningWindows(4, k=3, seed=5),
+                        config)
+    assert len(result.history) == 2 and result.best_val is not None
+    assert all(torch.equal(a, b) for a, b in zip(before, snet.parameters(), strict=True))
+    raw = train_dnet(DNet(4, SIZE), None, PanningWindows(8), PanningWindows(4, seed=5),
+                     dataclasses.replace(config, out_dir=tmp_path / "raw", epochs=1))
+    assert raw.steps == 2
+
+
+@pytest.mark.parametrize("temporal", [False, True])
+def test_gonet_three_stages(tmp_path, temporal):
+    torch.manual_seed(0)
+    model = GONetModel(4, SIZE, temporal=temporal)
+    config = GONetTrainConfig(out_dir=tmp_path, gan_epochs=1, invg_epochs=1, epochs=3,
+                              patience=1, batch_size=8, max_steps_per_epoch=2, lr=1e-3,
+                              progress=False)
+    data = PanningWindows(16, k=2)
+    results = train_gonet(model, data, PanningWindows(8, k=2, seed=5), data,
+                          PanningWindows(8, k=2, seed=6), config)
+    assert list(results) == ["gonet_gan", "gonet_invg", "gonet_classifier"]
+    assert results["gonet_gan"].best_val is None and results["gonet_invg"].best_val is not None
+    assert 1 <= len(results["gonet_classifier"].history) <= 3
+    for name in results:
+        assert (tmp_path / f"{name}.ckpt.pt").is_file()
+    with torch.no_grad():
+        p, _ = model.eval()(data[0]["images"])
+    assert ((p > 0) & (p < 1)).all()
+    assert all(p.requires_grad for p in model.parameters())

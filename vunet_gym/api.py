@@ -1,0 +1,392 @@
+"""User-facing VUNet and GONet: validated inputs, pretrained weights, fast CPU inference.
+
+Images at the edges are uint8 RGB (H, W, 3); inside the nets float NCHW in [-1, 1] with
+``x = (u - 128) / 128`` (the authors' scaling). Twists are [v m/s, omega rad/s].
+
+Weights are safetensors files with a JSON model card beside them (same name, ``.json``); the card
+holds ``config`` (the architecture) plus whatever the trainer recorded (data, steps, time,
+metrics, git commit). The package ships them in ``vunet_gym/weights/``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any, Literal, NamedTuple
+
+import numpy as np
+import safetensors.torch
+import torch
+from torch import nn
+
+from vunet_gym.models.dnet import DNet
+from vunet_gym.models.gonet import GONetModel, LSTMState
+from vunet_gym.models.images import to_model, to_uint8
+from vunet_gym.models.inference import bf16_supported, for_inference
+from vunet_gym.models.snet import SNet
+from vunet_gym.models.vunet import VUNetModel
+
+DEFAULT_WIDTH = 8
+"""Default width (the paper's is 64). One multi-path decision (5 paths x 4 steps VUNet rollout +
+GONet on the 20 predictions, 128 px) measured 65-100 ms median on the 2 shared CPU cores with
+bfloat16 weights, folded BatchNorm and channels_last, against 190-240 ms for float32 eager
+(width 16: 110-120 vs 500-700 ms). At width 4 it still takes about 60 ms: the full-resolution
+work per image (first and last layers, sampling, activations) dominates, not the width."""
+PAPER_WIDTH = 64
+WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
+TRAIN_COMMANDS = {
+    "vunet": "vunet-gym train snet && vunet-gym train dnet",
+    "gonet": "vunet-gym train gonet",
+}
+GONET_BATCH = 64  # images per GONet forward pass in traversability()
+
+Precision = Literal["auto", "bf16", "fp32"]
+ArrayLike = np.ndarray | torch.Tensor
+
+
+def _default_weights(name: str) -> Path:
+    return WEIGHTS_DIR / f"{name}.safetensors"
+
+
+def _card_path(weights: Path) -> Path:
+    return weights.with_suffix(".json")
+
+
+def _atomic_write(path: Path, write: Any) -> None:
+    """Call ``write(tmp_path)`` on a temp file beside ``path``, then rename it onto ``path``."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def save_weights(module: nn.Module, path: str | Path, card: dict[str, Any]) -> None:
+    """Write ``module``'s state as safetensors at ``path`` and ``card`` as JSON beside it,
+    each atomically (temp file + rename); the weights first, so a card always has its file."""
+    path = Path(path)
+    state = {k: v.detach().cpu().contiguous() for k, v in module.state_dict().items()}
+    _atomic_write(path, lambda tmp: safetensors.torch.save_file(state, tmp))
+    text = json.dumps(card, indent=2, sort_keys=True) + "\n"
+    _atomic_write(_card_path(path), lambda tmp: Path(tmp).write_text(text))
+
+
+def load_card(path: Path, name: str) -> dict[str, Any]:
+    """The JSON card beside weights ``path``; FileNotFoundError naming how to make them."""
+    card_path = _card_path(path)
+    for needed in (path, card_path):
+        if not needed.is_file():
+            raise FileNotFoundError(
+                f"{needed} not found: {name} weights are made by `{TRAIN_COMMANDS[name]}` "
+                f"(or pass the path of a .safetensors file saved by save_pretrained)"
+            )
+    return json.loads(card_path.read_text())
+
+
+def _resolve_precision(precision: Precision, device: torch.device) -> bool:
+    if precision not in ("auto", "bf16", "fp32"):
+        raise ValueError(f"precision must be 'auto', 'bf16' or 'fp32', got {precision!r}")
+    return bf16_supported(device) if precision == "auto" else precision == "bf16"
+
+
+class _Images(NamedTuple):
+    """A validated image argument: float32 (N, 3, S, S) in [-1, 1] and what the caller gave."""
+
+    tensor: torch.Tensor
+    uint8: bool
+    numpy: bool
+
+
+def _images(value: Any, name: str, size: int, *, batch: bool) -> _Images:
+    """Validate frames: uint8 (H, W, 3) [or (N, H, W, 3) with ``batch``], or float (N, 3, H, W)
+    with ``batch`` / (3, H, W) or (1, 3, H, W) without, in [-1, 1]; H = W = ``size``."""
+    shapes = ("uint8 (H, W, 3) or (N, H, W, 3), or float (N, 3, H, W) in [-1, 1]" if batch
+              else "uint8 (H, W, 3), or float (3, H, W) or (1, 3, H, W) in [-1, 1]")
+    expected = f"{shapes}, H = W = {size}, N >= 1, numpy or torch"
+    if not isinstance(value, np.ndarray | torch.Tensor):
+        raise ValueError(f"{name} must be {expected}; got {type(value).__name__}")
+    is_numpy = isinstance(value, np.ndarray)
+    t = torch.from_numpy(value) if is_numpy else value.detach().cpu()
+    shape = tuple(t.shape)
+    if t.numel() == 0:
+        raise ValueError(f"{name} is empty (shape {shape}); expected {expected}")
+    if t.dtype == torch.uint8:
+        if shape[-3:] != (size, size, 3) or t.ndim not in ((3, 4) if batch else (3,)):
+            raise ValueError(f"{name} has shape {shape}; expected {expected}")
+        return _Images(to_model(t.numpy()), True, is_numpy)
+    if not t.is_floating_point():
+        raise ValueError(f"{name} has dtype {t.dtype}; expected {expected}")
+    float_ok = t.ndim == 4 if batch else t.ndim == 3 or (t.ndim == 4 and shape[0] == 1)
+    if shape[-3:] != (3, size, size) or not float_ok:
+        raise ValueError(f"{name} has shape {shape}; expected {expected}")
+    t = t.float()
+    if not bool(torch.isfinite(t).all()) or float(t.abs().max()) > 1.0:
+        raise ValueError(f"{name} has values outside [-1, 1] or NaN; expected {expected}")
+    return _Images(t.reshape(-1, 3, size, size), False, is_numpy)
+
+
+def _twists(value: Any, name: str, shape_desc: str, ndim: int) -> torch.Tensor:
+    """Validate twists: float ``shape_desc`` [v m/s, omega rad/s], finite -> float32 tensor."""
+    expected = f"{name} must be a finite float array {shape_desc} of [v m/s, omega rad/s]"
+    try:
+        t = torch.as_tensor(value.detach().cpu() if isinstance(value, torch.Tensor)
+                            else np.asarray(value, dtype=np.float32)).float()
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"{expected}; got {type(value).__name__}") from err
+    if t.ndim != ndim or t.shape[-1] != 2 or t.numel() == 0:
+        raise ValueError(f"{expected}; got shape {tuple(t.shape)}")
+    if not bool(torch.isfinite(t).all()):
+        raise ValueError(f"{expected}; got non-finite values")
+    return t
+
+
+class _Runner:
+    """Holds the float32 source module and its fast inference copy on a device."""
+
+    def __init__(self, module: nn.Module, device: str | torch.device, precision: Precision):
+        self.device = torch.device(device)
+        self.bf16 = _resolve_precision(precision, self.device)
+        self.module = module.eval()
+        self.fast = for_inference(module, self.device, self.bf16)
+
+    @contextmanager
+    def running(self) -> Iterator[None]:
+        with torch.inference_mode(), torch.autocast(self.device.type, torch.bfloat16,
+                                                    enabled=self.bf16):
+            yield
+
+    def put(self, x: torch.Tensor) -> torch.Tensor:
+        return x.to(self.device).contiguous(memory_format=torch.channels_last)
+
+
+class VUNet:
+    """Predict the images the robot would see after candidate velocity commands.
+
+    Args:
+        model: a trained ``VUNetModel`` (SNet + DNet); None builds an untrained one from
+            ``width`` and ``image_size``.
+        width: channels of the first layer (``DEFAULT_WIDTH``; 64 = the paper).
+        image_size: image side in px (128 = the paper).
+        device: torch device for inference.
+        precision: "bf16" (autocast, bfloat16 weights), "fp32", or "auto" (bf16 where the
+            device runs it natively).
+    """
+
+    def __init__(
+        self,
+        model: VUNetModel | None = None,
+        *,
+        width: int = DEFAULT_WIDTH,
+        image_size: int = 128,
+        device: str | torch.device = "cpu",
+        precision: Precision = "auto",
+    ) -> None:
+        if model is None:
+            model = VUNetModel(SNet(width, image_size), DNet(width, image_size))
+        self.image_size = model.snet.config["image_size"]
+        self._runner = _Runner(model, device, precision)
+
+    @property
+    def model(self) -> VUNetModel:
+        """The float32 source model (what ``save_pretrained`` writes)."""
+        return self._runner.module
+
+    @classmethod
+    def from_pretrained(
+        cls,
+        path: str | Path | None = None,
+        *,
+        device: str | torch.device = "cpu",
+        precision: Precision = "auto",
+    ) -> VUNet:
+        """Load safetensors weights and their JSON card (default: the shipped
+        ``vunet_gym/weights/vunet.safetensors``); no network access."""
+        path = Path(path) if path is not None else _default_weights("vunet")
+        config = load_card(path, "vunet")["config"]
+        dnet = DNet(**config["dnet"]) if config.get("dnet") else None
+        model = VUNetModel(SNet(**config["snet"]), dnet)
+        model.load_state_dict(safetensors.torch.load_file(path))
+        return cls(model, device=device, precision=precision)
+
+    def save_pretrained(self, path: str | Path, card: dict[str, Any]) -> None:
+        """Write the weights (safetensors) at ``path`` and ``card`` plus the architecture
+        (``config``) as JSON beside it, atomically."""
+        dnet = self.model.dnet
+        if dnet is not None and not isinstance(dnet, DNet):
+            raise ValueError("only a learned DNet can be saved; this model's DNet is "
+                             f"{type(dnet).__name__}")
+        config = {"snet": self.model.snet.config, "dnet": dnet.config if dnet else None}
+        save_weights(self.model, path, {**card, "config": config})
+
+    def rollout(
+        self,
+        prev: torch.Tensor,
+        cur: torch.Tensor,
+        prev_twist: torch.Tensor,
+        twists: torch.Tensor,
+    ) -> torch.Tensor:
+        """Batched tensor interface, no validation: prev, cur (B, 3, S, S) in [-1, 1],
+        prev_twist (B, 2), twists (B, P, K, 2) -> (B, P, K, 3, S, S) float32 on the device."""
+        r = self._runner
+        with r.running():
+            return r.fast.rollout(r.put(prev), r.put(cur), prev_twist.to(r.device),
+                                  twists.to(r.device)).float()
+
+    def predict(self, prev: ArrayLike, cur: ArrayLike, prev_twist: Any, twists: Any) -> ArrayLike:
+        """Predict the frames after each step of each candidate path.
+
+        Args:
+            prev, cur: frames t-1 and t, uint8 (H, W, 3) or float (3, H, W) / (1, 3, H, W) in
+                [-1, 1] (numpy or torch, both the same kind), H = W = ``image_size``.
+            prev_twist: (2,) measured [v m/s, omega rad/s] between t-1 and t.
+            twists: (paths, steps, 2) virtual twists, path p executes twists[p, 0], twists[p, 1]...
+
+        Returns:
+            (paths, steps, H, W, 3) uint8 if uint8 frames were given, else float32
+            (paths, steps, 3, H, W) in about [-1, 1]; numpy if numpy was given, else torch (CPU).
+            Element [p, k] is the predicted frame t+k+1 on path p.
+        """
+        size = self.image_size
+        p = _images(prev, "prev", size, batch=False)
+        c = _images(cur, "cur", size, batch=False)
+        if (p.uint8, p.numpy) != (c.uint8, c.numpy):
+            raise ValueError("prev and cur must be the same kind (both uint8 or both float, both "
+                             "numpy or both torch)")
+        pt = _twists(prev_twist, "prev_twist", "(2,)", 1)
+        tw = _twists(twists, "twists", "(paths, steps, 2)", 3)
+        out = self.rollout(p.tensor, c.tensor, pt[None], tw[None])[0].cpu()
+        if c.uint8:
+            images = to_uint8(out)
+            return images if c.numpy else torch.from_numpy(images)
+        return out.numpy() if c.numpy else out
+
+
+class GONet:
+    """Traversability probability of images (1 = traversable), the GONet of the paper.
+
+    Args:
+        model: a trained ``GONetModel``; None builds an untrained one from ``width``,
+            ``image_size`` and ``temporal`` (GONet-t, with an LSTM over time).
+        device, precision: as for ``VUNet``.
+    """
+
+    def __init__(
+        self,
+        model: GONetModel | None = None,
+        *,
+        width: int = DEFAULT_WIDTH,
+        image_size: int = 128,
+        temporal: bool = False,
+        device: str | torch.device = "cpu",
+        precision: Precision = "auto",
+    ) -> None:
+        if model is None:
+            model = GONetModel(width, image_size, temporal=temporal)
+        self.image_size = model.config["image_size"]
+        self.temporal = model.temporal
+        self._runner = _Runner(model, device, precision)
+
+    @property
+    def model(self) -> GONetModel:
+        """The float32 source model (what ``save_pretrained`` writes)."""
+        return self._runner.module
+
+    @classmethod
+    def from_pretrained(
+        cls,
+        path: str | Path | None = None,
+        *,
+        device: str | torch.device = "cpu",
+        precision: Precision = "auto",
+    ) -> GONet:
+        """Load safetensors weights and their JSON card (default: the shipped
+        ``vunet_gym/weights/gonet.safetensors``); no network access."""
+        path = Path(path) if path is not None else _default_weights("gonet")
+        model = GONetModel(**load_card(path, "gonet")["config"])
+        model.load_state_dict(safetensors.torch.load_file(path))
+        return cls(model, device=device, precision=precision)
+
+    def save_pretrained(self, path: str | Path, card: dict[str, Any]) -> None:
+        """Write the weights (safetensors) at ``path`` and ``card`` plus ``config`` as JSON
+        beside it, atomically."""
+        save_weights(self.model, path, {**card, "config": self.model.config})
+
+    def probabilities(
+        self, images: torch.Tensor, state: LSTMState | None = None
+    ) -> tuple[torch.Tensor, LSTMState | None]:
+        """Tensor interface, no validation: (N, 3, S, S) in [-1, 1] -> ((N,) float32 on the
+        device, LSTM state or None). Core GONet: independent images; GONet-t: one sequence."""
+        r = self._runner
+        with r.running():
+            if not self.temporal:
+                return torch.cat([r.fast(r.put(chunk))[0].float()
+                                  for chunk in images.split(GONET_BATCH)]), None
+            probs = []
+            for frame in images.split(1):
+                p, state = r.fast(r.put(frame), state)
+                probs.append(p.float())
+            return torch.cat(probs), state
+
+    def traversability(
+        self,
+        images: ArrayLike,
+        state: LSTMState | None = None,
+        *,
+        return_state: bool = False,
+    ) -> np.ndarray | tuple[np.ndarray, LSTMState | None]:
+        """Probability that each image is traversable.
+
+        Args:
+            images: uint8 (N, H, W, 3) or (H, W, 3), or float (N, 3, H, W) in [-1, 1] (numpy or
+                torch), H = W = ``image_size``.
+            state: GONet-t only: the LSTM state to start from (None = fresh); the images are then
+                consecutive frames of one sequence.
+            return_state: also return the LSTM state after the last image (None for core GONet).
+
+        Returns:
+            (N,) float32 numpy array in [0, 1] (and the state if asked).
+        """
+        if state is not None and not self.temporal:
+            raise ValueError("state is only used by GONet-t (temporal=True)")
+        x = _images(images, "images", self.image_size, batch=True)
+        probs, state = self.probabilities(x.tensor, state)
+        out = probs.cpu().numpy()
+        return (out, state) if return_state else out
+
+
+def decision_latency(
+    vunet: VUNet, gonet: GONet, *, paths: int = 5, steps: int = 4, repeats: int = 20,
+    seed: int = 0,
+) -> dict[str, float]:
+    """Wall time of one multi-path decision: the ``paths`` x ``steps`` VUNet rollout plus GONet
+    on its ``paths * steps`` predictions, from float frames already in model range.
+
+    Returns median and min milliseconds over ``repeats`` runs (after 3 warm-up runs).
+    """
+    g = torch.Generator().manual_seed(seed)
+    size = vunet.image_size
+    prev = torch.rand(1, 3, size, size, generator=g) * 2 - 1
+    cur = torch.rand(1, 3, size, size, generator=g) * 2 - 1
+    twists = torch.rand(1, paths, steps, 2, generator=g) - 0.5
+
+    def decide() -> None:
+        images = vunet.rollout(prev, cur, torch.zeros(1, 2), twists)
+        gonet.probabilities(images.reshape(-1, 3, size, size))
+
+    for _ in range(3):
+        decide()
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        decide()
+        times.append(time.perf_counter() - start)
+    return {"median_ms": 1000 * float(np.median(times)), "min_ms": 1000 * min(times)}
