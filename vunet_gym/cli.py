@@ -28,7 +28,7 @@ def _generate(args: argparse.Namespace) -> None:
     episodes = args.episodes or DEFAULT_EPISODES[args.kind]
     cfg = GenConfig(args.kind, args.out, episodes, args.steps, args.seed, args.buildings,
                     args.depth)
-    s = generate(cfg, workers=args.workers)
+    s = generate(cfg, workers=args.workers, splits=tuple(args.splits.split(",")))
     print(f"{args.kind}: {s['generated']} episode(s) generated, {s['skipped']} already there; "
           f"{s['frames_generated']} frames in {s['seconds']:.1f} s "
           f"({s['frames_per_s']:.1f} frames/s); {s['total_episodes']} episodes under {args.out}")
@@ -41,6 +41,29 @@ def _data_stats(args: argparse.Namespace) -> None:
 
     montage = args.montage or os.path.join(args.dir, "montage.png")
     print(format_stats(data_stats(args.dir, montage=montage)))
+
+
+def _train(args: argparse.Namespace) -> None:
+    from vunet_gym.train_models import train_model
+
+    card = train_model(args.name, args.data, runs=args.runs, weights_dir=args.weights_dir,
+                       width=args.width, epochs=args.epochs, batch_size=args.batch_size,
+                       max_steps_per_epoch=args.max_steps, lr=args.lr, bf16=not args.fp32,
+                       seed=args.seed)
+    for stage, r in card["training"].items():
+        print(f"{stage}: {r['steps']} steps, {r['epochs']} epochs in {r['seconds']:.0f} s, "
+              f"best validation {r['best_val']} (epoch {r['best_epoch']})")
+    print(f"weights: {card['weights']}")
+
+
+def _evaluate(args: argparse.Namespace) -> None:
+    from vunet_gym.evaluate import evaluate, format_tables
+
+    results = evaluate(args.data, args.out, weights_dir=args.weights_dir,
+                       per_class=args.per_class, seed=args.seed)
+    print(format_tables(results))
+    print(f"tables:  {args.out}/tables.md, {args.out}/tables.json")
+    print(f"figures: {args.out}/fig5_static.png, {args.out}/fig5_dynamic.png")
 
 
 def _bench(args: argparse.Namespace) -> None:
@@ -102,8 +125,48 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("--buildings", type=int, default=40,
                      help="building pool size, split 70/15/15 by building (default: 40)")
     gen.add_argument("--workers", type=int, default=2, help="processes (default: 2)")
-    gen.add_argument("--depth", action="store_true", help="also store the Kinect-like depth")
+    gen.add_argument("--depth", action="store_true", help="also store the Kinect-like depth "
+                     "(reruns episodes stored without it; their images come out identical)")
+    gen.add_argument("--splits", default="train,val,test",
+                     help="only episodes of these building splits (default: train,val,test)")
     gen.set_defaults(func=_generate)
+
+    from vunet_gym.api import WEIGHTS_DIR
+    from vunet_gym.train_models import NAMES
+
+    train = sub.add_parser("train", help="train a model on the generated data and save its "
+                           "safetensors weights + JSON card (resumable: rerun to continue)")
+    train.add_argument("name", choices=NAMES, help="snet (ED+S), dnet (U-net+S+M, needs snet), "
+                       "gonet, or a baseline of Tables I/II")
+    train.add_argument("--data", default="data", help="data set folder (default: data)")
+    train.add_argument("--runs", default="runs", help="checkpoints and TensorBoard logs go in "
+                       "RUNS/NAME (default: runs)")
+    train.add_argument("--weights-dir", default=WEIGHTS_DIR, type=str,
+                       help="where the weights are saved (default: the package's weights/)")
+    train.add_argument("--width", type=int, default=8, help="first-layer channels (default: 8; "
+                       "the paper: 64)")
+    train.add_argument("--epochs", type=int, default=10, help="epochs (default: 10)")
+    train.add_argument("--batch-size", type=int, default=80, help="examples per step "
+                       "(default: 80, the paper's)")
+    train.add_argument("--max-steps", type=int, default=None,
+                       help="cap on optimiser steps per epoch (default: the whole data set)")
+    train.add_argument("--lr", type=float, default=1e-4, help="Adam learning rate "
+                       "(default: 1e-4, the paper's)")
+    train.add_argument("--fp32", action="store_true", help="train in float32 instead of bf16 "
+                       "autocast")
+    train.add_argument("--seed", type=int, default=0, help="seed (default: 0)")
+    train.set_defaults(func=_train)
+
+    ev = sub.add_parser("evaluate", help="the paper's Tables I and II, future traversability "
+                        "1-4 steps ahead and Fig. 5, on the held-out (test) buildings")
+    ev.add_argument("--data", default="data", help="data set folder (default: data)")
+    ev.add_argument("--out", default="out/eval", help="output folder (default: out/eval)")
+    ev.add_argument("--weights-dir", default=WEIGHTS_DIR, type=str,
+                    help="weights to evaluate (default: the shipped ones)")
+    ev.add_argument("--per-class", type=int, default=200,
+                    help="balanced traversability set size per class (default: 200)")
+    ev.add_argument("--seed", type=int, default=0, help="selection seed (default: 0)")
+    ev.set_defaults(func=_evaluate)
 
     stats = sub.add_parser("data-stats", help="counts per split and kind, label balance, twist "
                            "ranges, and a montage PNG of sample frames")

@@ -182,7 +182,7 @@ def read_episode_attrs(path: str) -> dict:
                 if f[key].shape[0] != n:
                     raise OSError(f"dataset {key!r} has {f[key].shape[0]} frames, images {n}")
             return {"building": int(f.attrs["building"]), "split": str(f.attrs["split"]),
-                    "kind": str(f.attrs["kind"]), "frames": int(n),
+                    "kind": str(f.attrs["kind"]), "frames": int(n), "depth": "depth" in f,
                     "collision": bool(f["collision"][:].any()), "fall": bool(f["fall"][:].any())}
     except (OSError, KeyError) as err:
         raise OSError(f"episode file {path} is missing or corrupt: {err}") from err
@@ -211,31 +211,44 @@ def write_manifest(root: str) -> dict:
     return manifest
 
 
-def generate(cfg: GenConfig, workers: int = 1, progress: bool = True) -> dict:
-    """Generate every missing episode of ``cfg`` with ``workers`` processes; returns a summary.
+def generate(cfg: GenConfig, workers: int = 1, progress: bool = True,
+             splits: tuple[str, ...] = SPLITS) -> dict:
+    """Generate every missing episode of ``cfg`` whose building is in ``splits``, with
+    ``workers`` processes; returns a summary.
 
-    Finished, readable episode files are skipped (resume); unreadable ones are regenerated.
+    Finished, readable episode files are skipped (resume); unreadable ones are regenerated, and
+    with ``cfg.depth`` so are files without depth (the same seed gives the same frames, so this
+    adds depth to an existing data set).
     """
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
+    bad = set(splits) - set(SPLITS)
+    if bad or not splits:
+        raise ValueError(f"splits must be a non-empty subset of {SPLITS}, got {splits}")
+    building_split = building_splits(cfg.seed, cfg.buildings)
+    pool = sorted(building_split)
     folder = os.path.join(cfg.out, cfg.kind)
     os.makedirs(folder, exist_ok=True)
     for name in os.listdir(folder):  # half-written files of a killed run
         if name.endswith(".tmp"):
             os.remove(os.path.join(folder, name))
-    todo = []
+    todo, wanted = [], 0
     for i in range(cfg.episodes):
+        if building_split[pool[i % len(pool)]] not in splits:
+            continue
+        wanted += 1
         path = episode_path(cfg, i)
         if os.path.exists(path):
             try:
-                read_episode_attrs(path)
-                continue
+                if read_episode_attrs(path)["depth"] or not cfg.depth:
+                    continue
             except OSError:
-                os.remove(path)
+                pass
+            os.remove(path)
         todo.append(i)
     t0 = time.perf_counter()
     frames = 0
-    bar = tqdm(total=cfg.episodes, initial=cfg.episodes - len(todo), desc=f"generate {cfg.kind}",
+    bar = tqdm(total=wanted, initial=wanted - len(todo), desc=f"generate {cfg.kind}",
                unit="ep", disable=not progress)
     jobs = [(cfg, i) for i in todo]
     if workers == 1:
@@ -257,7 +270,7 @@ def generate(cfg: GenConfig, workers: int = 1, progress: bool = True) -> dict:
             pool.join()
     elapsed = time.perf_counter() - t0
     manifest = write_manifest(cfg.out)
-    return {"config": asdict(cfg), "generated": len(todo), "skipped": cfg.episodes - len(todo),
+    return {"config": asdict(cfg), "generated": len(todo), "skipped": wanted - len(todo),
             "frames_generated": frames, "seconds": elapsed,
             "frames_per_s": frames / elapsed if elapsed > 0 else 0.0,
             "total_episodes": len(manifest["episodes"])}

@@ -130,38 +130,42 @@ class FrameDataset(Dataset):
         return {"image": to_tensor(self.images[i]), "label": torch.tensor(bool(self.labels[i]))}
 
 
-def balanced_frames(root: str, kinds: Sequence[str] | str, split: str = "test",
-                    per_class: int = 200, before: int = 4, seed: int = 0) -> FrameDataset:
-    """``per_class`` traversable frames and ``per_class`` untraversable frames.
-
-    Untraversable frames are taken from the ``before`` frames that precede (and include) the
-    last frame of an episode ending in a collision or fall, and otherwise from any frame labelled
-    untraversable (people ahead in fixed-robot data); traversable frames uniformly from the rest.
-    Raises ``ValueError`` naming the shortfall if the split has too few of either.
-    """
+def balanced_targets(episodes: Sequence[dict[str, np.ndarray]], per_class: int, before: int = 4,
+                     min_t: int = 0, seed: int = 0) -> tuple[list[tuple[int, int]], np.ndarray]:
+    """Pick ``per_class`` traversable and ``per_class`` untraversable frames, as the paper's
+    balanced set: untraversable frames first from the ``before`` frames ending an episode that
+    ends in a collision or fall (just before it), then any other frame labelled untraversable
+    (people ahead in fixed-robot data); traversable ones uniformly. Frames before ``min_t`` are
+    skipped (room for input frames). Returns ((episode, frame) pairs, labels (2 per_class,)).
+    Raises ``ValueError`` naming the shortfall."""
     rng = np.random.default_rng(seed)
     pos, near, neg = [], [], []
-    for path in episode_files(root, kinds, split):
-        ep = load_episode(path)
-        ended = ep["collision"][-1] or ep["fall"][-1]
+    for e, ep in enumerate(episodes):
         n = len(ep["images"])
-        for t in range(n):
-            item = (ep["images"][t], bool(ep["traversable"][t]))
-            if item[1]:
-                pos.append(item[0])
-            elif ended and t >= n - before:
-                near.append(item[0])
+        ended = bool(ep["collision"][-1] or ep["fall"][-1])
+        for t in range(min_t, n):
+            if ep["traversable"][t]:
+                pos.append((e, t))
             else:
-                neg.append(item[0])
+                (near if ended and t >= n - before else neg).append((e, t))
     order = [near[i] for i in rng.permutation(len(near))] + \
             [neg[i] for i in rng.permutation(len(neg))]
     if len(pos) < per_class or len(order) < per_class:
-        raise ValueError(f"split {split!r} of {kinds} has {len(pos)} traversable and "
-                         f"{len(order)} untraversable frames; {per_class} of each needed")
+        raise ValueError(f"{len(pos)} traversable and {len(order)} untraversable frames "
+                         f"available; {per_class} of each needed")
     chosen = [pos[i] for i in rng.choice(len(pos), per_class, replace=False)]
-    images = np.stack(chosen + order[:per_class])
-    labels = np.array([True] * per_class + [False] * per_class)
-    return FrameDataset(images, labels)
+    return chosen + order[:per_class], np.array([True] * per_class + [False] * per_class)
+
+
+def balanced_frames(root: str, kinds: Sequence[str] | str, split: str = "test",
+                    per_class: int = 200, before: int = 4, seed: int = 0) -> FrameDataset:
+    """The balanced traversability set (:func:`balanced_targets`) of ``kinds`` in ``split``."""
+    episodes = [load_episode(p) for p in episode_files(root, kinds, split)]
+    try:
+        picks, labels = balanced_targets(episodes, per_class, before, seed=seed)
+    except ValueError as err:
+        raise ValueError(f"split {split!r} of {kinds}: {err}") from err
+    return FrameDataset(np.stack([episodes[e]["images"][t] for e, t in picks]), labels)
 
 
 _GS_NAME = re.compile(r"img_build(?P<building>\d+)_(?P<frame>\d+)_(?P<cam>[LR])\.jpe?g$", re.I)

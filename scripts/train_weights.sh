@@ -1,0 +1,17 @@
+#!/usr/bin/env bash
+# Train every shipped model on the default data sets (bash scripts/make_data.sh first), in two
+# single-threaded lanes. Each run resumes from runs/NAME if interrupted. Shipped weights were
+# trained with Adam lr 1e-3 (the paper: 1e-4, the CLI default) to converge within minutes.
+set -euo pipefail
+data=${1:-data}
+common="--data $data --lr 1e-3 --width 8"
+export OMP_NUM_THREADS=1
+(
+  vunet-gym train snet $common --epochs 10
+  for m in dnet dnet-ed+s+m dnet-unet+s dnet-ed+s; do vunet-gym train "$m" $common --epochs 4; done
+) > runs/lane_a.log 2>&1 &
+(
+  vunet-gym train gonet $common --epochs 3
+  for m in ed ed+gan unet unet+gan unet+s; do vunet-gym train "$m" $common --epochs 5; done
+) > runs/lane_b.log 2>&1 &
+wait

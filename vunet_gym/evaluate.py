@@ -1,0 +1,272 @@
+"""``vunet-gym evaluate``: the paper's Tables I and II, future traversability and Fig. 5.
+
+All on the held-out (test) buildings of the generated data sets, with the weights in the weights
+folder (default: the shipped ones). Conventions:
+
+- View synthesis (L1 / SSIM per :mod:`vunet_gym.metrics`): every frame t+1 of the test episodes
+  predicted from frames t-1, t, the measured twist t-1 -> t and the commanded twist t -> t+1.
+- Traversability accuracy (as the paper): a balanced set of targets (200 traversable + 200
+  untraversable frames, the latter just before a collision or fall where possible,
+  :func:`vunet_gym.datasets.balanced_targets`); each target is predicted from the two frames
+  before it with the commanded twist, GONet scores the prediction, p > 0.5 means traversable.
+  The crossing set (``ped``) has few untraversable frames, so its per-class count is what it has.
+- k steps ahead: the target predicted from frames t-k-1, t-k and the k commanded twists between.
+- Kinect: the depth threshold (fit on the validation split) applied to the current depth image.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from vunet_gym.api import WEIGHTS_DIR, GONet, VUNet
+from vunet_gym.datasets import balanced_targets, episode_files, load_episode, to_tensor
+from vunet_gym.metrics import l1, ssim
+from vunet_gym.models import DepthThresholdClassifier, OpticalFlowExtrapolation, VUNetModel
+from vunet_gym.models.images import to_uint8
+from vunet_gym.train_models import weights_file
+from vunet_gym.video import strip, write_png
+
+# Table II rows: (label, SNet weights, DNet: None | "of" | the DNet family name)
+TABLE2 = [
+    ("(b) ED", "ed", None), ("(c) ED+GAN", "ed+gan", None), ("(d) U-net", "unet", None),
+    ("(e) U-net+GAN", "unet+gan", None), ("(f) ED+S", "snet", None),
+    ("(g) U-net+S", "unet+s", None), ("(h) U-net+S + OF", "unet+s", "of"),
+    ("(i) U-net+S + ED+S+M", "unet+s", "dnet-ed+s+m"),
+    ("(j) U-net+S + U-net+S+M", "unet+s", "dnet"), ("(k) ED+S + OF", "snet", "of"),
+    ("(l) ED+S + ED+S+M", "snet", "dnet-ed+s+m"), ("(m) ED+S + U-net+S+M (VUNet)", "snet", "dnet"),
+]
+# Table I: DNet variants on fixed-robot data (behind the ED+S SNet, which is ~identity there)
+TABLE1 = [("OF", "of"), ("ED+S", "dnet-ed+s"), ("U-net+S", "dnet-unet+s"),
+          ("ED+S+M", "dnet-ed+s+m"), ("U-net+S+M", "dnet")]
+_BATCH = 32
+
+
+@dataclass
+class Targets:
+    """Frames to predict and their inputs: ``images`` (N, k+2, H, W, 3) uint8 = frames
+    t-k-1 .. t, ``prev_twist`` (N, 2) measured t-k-1 -> t-k, ``twists`` (N, k, 2) commanded
+    t-k .. t-1 -> t, ``labels`` (N,) traversable at t, ``depth`` (N, h, w) at t-1 or None."""
+
+    images: np.ndarray
+    prev_twist: np.ndarray
+    twists: np.ndarray
+    labels: np.ndarray
+    depth: np.ndarray | None
+
+
+def _targets(episodes: list[dict], picks: list[tuple[int, int]], k: int) -> Targets:
+    images = np.stack([episodes[e]["images"][t - k - 1:t + 1] for e, t in picks])
+    prev_twist = np.stack([episodes[e]["odom_twist"][t - k - 1] for e, t in picks])
+    twists = np.stack([episodes[e]["twist"][t - k:t] for e, t in picks])
+    labels = np.array([episodes[e]["traversable"][t] for e, t in picks])
+    depth = None
+    if all("depth" in ep for ep in episodes):
+        depth = np.stack([episodes[e]["depth"][t - 1] for e, t in picks]).astype(np.float32)
+    return Targets(images, prev_twist.astype(np.float32), twists.astype(np.float32), labels,
+                   depth)
+
+
+def _episodes(root: str, kinds: list[str], split: str) -> list[dict]:
+    paths = episode_files(root, kinds, split)
+    if not paths:
+        raise ValueError(f"no {kinds} episodes in split {split!r} under {root!r}")
+    eps = []
+    for path in paths:
+        try:
+            eps.append(load_episode(path, depth=True))
+        except OSError:
+            eps.append(load_episode(path))
+    return eps
+
+
+def all_windows(episodes: list[dict]) -> Targets:
+    """One-step targets: every frame t >= 2 of every episode."""
+    return _targets(episodes, [(e, t) for e, ep in enumerate(episodes)
+                               for t in range(2, len(ep["images"]))], k=1)
+
+
+class Models:
+    """The weights of every row, loaded once from ``weights_dir``."""
+
+    def __init__(self, weights_dir: Path = WEIGHTS_DIR) -> None:
+        self.dir = Path(weights_dir)
+        self._cache: dict[str, VUNet] = {}
+        self.gonet = GONet.from_pretrained(self.dir / "gonet.safetensors")
+
+    def _file(self, name: str) -> VUNet:
+        if name not in self._cache:
+            self._cache[name] = VUNet.from_pretrained(weights_file(name, self.dir))
+        return self._cache[name]
+
+    def predictor(self, snet: str, dnet: str | None) -> VUNet:
+        """The VUNet of a row: SNet from file ``snet``, DNet from file ``dnet``, OF or none."""
+        s = self._file(snet).model.snet
+        d = None if dnet is None else OpticalFlowExtrapolation() if dnet == "of" \
+            else self._file(dnet).model.dnet
+        return VUNet(VUNetModel(s, d))
+
+
+def predict(model: VUNet, targets: Targets) -> np.ndarray:
+    """(N, k, H, W, 3) uint8 predictions of frames t-k+1 .. t."""
+    out = []
+    for i in range(0, len(targets.images), _BATCH):
+        sl = slice(i, i + _BATCH)
+        frames = to_tensor(targets.images[sl])  # (B, k+2, 3, H, W)
+        pred = model.rollout(frames[:, 0], frames[:, 1], torch.from_numpy(targets.prev_twist[sl]),
+                             torch.from_numpy(targets.twists[sl])[:, None])
+        out.append(to_uint8(pred[:, 0].cpu()))
+    return np.concatenate(out)
+
+
+def _synthesis(pred: np.ndarray, truth: np.ndarray) -> dict[str, float]:
+    return {"l1": float(np.mean(l1(pred, truth))), "ssim": float(np.mean(ssim(pred, truth)))}
+
+
+def _accuracy(p: np.ndarray, labels: np.ndarray, p_min: float = 0.5) -> float:
+    return float(np.mean((p > p_min) == labels))
+
+
+def evaluate(root: str, out: str, weights_dir: Path = WEIGHTS_DIR, per_class: int = 200,
+             seed: int = 0, progress: bool = True) -> dict:
+    """Compute every table and the figure; writes ``out/tables.md``, ``out/tables.json``,
+    ``out/fig5_static.png`` and ``out/fig5_dynamic.png``. Returns the JSON dict."""
+    os.makedirs(out, exist_ok=True)
+    models = Models(weights_dir)
+    synth = {kind: all_windows(_episodes(root, [kind], "test"))
+             for kind in ("gs2", "gs3", "gs3-moving")}
+    trav_eps = {"gs2+gs3": _episodes(root, ["gs2", "gs3"], "test"),
+                "ped": _episodes(root, ["ped"], "test")}
+    trav = {}
+    for name, eps in trav_eps.items():
+        n = min(per_class, *_class_counts(eps))
+        if n > 0:
+            picks, _ = balanced_targets(eps, n, min_t=5, seed=seed)
+            trav[name] = {k: _targets(eps, picks, k) for k in (1, 2, 3, 4)}
+    results: dict = {"table1": {}, "table2": {}, "future": {}, "gonet_real": {}, "counts": {
+        "synthesis_frames": {k: len(v.labels) for k, v in synth.items()},
+        "traversability_targets": {k: len(trav[k][1].labels) if k in trav else 0
+                                   for k in trav_eps}}}
+
+    # GONet on the real frames, and the Kinect row
+    for name, by_k in trav.items():
+        t = by_k[1]
+        results["gonet_real"][name] = _accuracy(models.gonet.traversability(t.images[:, -1]),
+                                                t.labels)
+    kinect = _kinect(root, models, trav, seed)
+    rows = [("(a) Kinect", None, None)] + TABLE2
+    for label, snet, dnet in tqdm(rows, desc="Table II", disable=not progress):
+        if snet is None:
+            results["table2"][label] = kinect
+            continue
+        model = models.predictor(snet, dnet)
+        row = {kind: _synthesis(predict(model, t)[:, -1], t.images[:, -1])
+               for kind, t in synth.items()}
+        for name, by_k in trav.items():
+            p = models.gonet.traversability(predict(model, by_k[1])[:, -1])
+            row[f"acc_{name}"] = _accuracy(p, by_k[1].labels)
+        results["table2"][label] = row
+    for label, dnet in tqdm(TABLE1, desc="Table I", disable=not progress):
+        gs3 = synth["gs3"]
+        pred = predict(models.predictor("snet", dnet), gs3)[:, -1]
+        results["table1"][label] = _synthesis(pred, gs3.images[:, -1])
+    vunet = models.predictor("snet", "dnet")
+    for name, by_k in trav.items():
+        rows_k = {}
+        for k, t in by_k.items():
+            p = models.gonet.traversability(predict(vunet, t)[:, -1])
+            missed = float(np.mean(p[~t.labels] > 0.7)) if (~t.labels).any() else float("nan")
+            rows_k[k] = {"accuracy": _accuracy(p, t.labels), "missed_untraversable_p07": missed}
+        results["future"][name] = rows_k
+    _figures(models, synth, out)
+    with open(os.path.join(out, "tables.json.tmp"), "w") as f:
+        json.dump(results, f, indent=1)
+    os.replace(os.path.join(out, "tables.json.tmp"), os.path.join(out, "tables.json"))
+    md = format_tables(results)
+    with open(os.path.join(out, "tables.md.tmp"), "w") as f:
+        f.write(md)
+    os.replace(os.path.join(out, "tables.md.tmp"), os.path.join(out, "tables.md"))
+    return results
+
+
+def _class_counts(episodes: list[dict], min_t: int = 5) -> tuple[int, int]:
+    """(traversable, untraversable) frames from ``min_t`` on."""
+    labels = np.concatenate([ep["traversable"][min_t:] for ep in episodes])
+    return int(labels.sum()), int((~labels).sum())
+
+
+def _kinect(root: str, models: Models, trav: dict, seed: int) -> dict:
+    """The depth-threshold row, its threshold fit on the validation split; NaN without depth."""
+    val_eps = _episodes(root, ["gs2", "gs3", "ped"], "val")
+    if not all("depth" in ep for ep in val_eps) or any(t[1].depth is None for t in trav.values()):
+        return {"note": "no depth in the data set: generate with --depth --splits val,test"}
+    picks, labels = balanced_targets(val_eps, min(200, *_class_counts(val_eps)), min_t=5,
+                                     seed=seed)
+    val = _targets(val_eps, picks, 1)
+    clf = DepthThresholdClassifier()
+    row = {"threshold_m": clf.fit(val.depth, val.labels)}
+    for name, by_k in trav.items():
+        row[f"acc_{name}"] = float(np.mean(clf.predict(by_k[1].depth) == by_k[1].labels))
+    return row
+
+
+def _figures(models: Models, synth: dict[str, Targets], out: str, rows: int = 3) -> None:
+    """Fig. 5-like grids: previous, current, ground truth, then each method's prediction, with
+    GONet's probability under each; static (gs2) and dynamic (gs3-moving) scenes."""
+    for scene, kind in (("static", "gs2"), ("dynamic", "gs3-moving")):
+        t = synth[kind]
+        change = np.abs(t.images[:, -1].astype(int) - t.images[:, -2]).mean(axis=(1, 2, 3))
+        idx = np.argsort(change)[::-1][:: max(1, len(change) // (4 * rows))][:rows]
+        sub = Targets(t.images[idx], t.prev_twist[idx], t.twists[idx], t.labels[idx], None)
+        columns = [("previous", sub.images[:, 0]), ("current", sub.images[:, 1]),
+                   ("GT", sub.images[:, 2])]
+        for label, snet, dnet in TABLE2:
+            pred = predict(models.predictor(snet, dnet), sub)[:, 0]
+            columns.append((label.split(" ", 1)[1], pred))
+        tiles, labels = [], []
+        for r in range(rows):
+            for name, imgs in columns:
+                tiles.append(imgs[r])
+                p = float(models.gonet.traversability(imgs[r][None])[0])
+                labels.append(f"{name[:14]} p={p:.2f}")
+        grid = strip([cv2.resize(x, (128, 128)) for x in tiles], len(columns), labels)
+        write_png(os.path.join(out, f"fig5_{scene}.png"), grid)
+
+
+def format_tables(results: dict) -> str:
+    """Markdown for the JSON of :func:`evaluate`."""
+    lines = ["### Table I: DNet variants, fixed robot among people (gs3 test), L1 / SSIM", "",
+             "| | " + " | ".join(results["table1"]) + " |",
+             "|---|" + "---|" * len(results["table1"]),
+             "| L1 | " + " | ".join(f"{v['l1']:.3f}" for v in results["table1"].values()) + " |",
+             "| SSIM | " + " | ".join(f"{v['ssim']:.3f}" for v in results["table1"].values())
+             + " |", "",
+             "### Table II: view synthesis (L1 / SSIM) and future traversability accuracy", "",
+             "| model | gs2 static | gs3 people, fixed robot | gs3-moving people + robot "
+             "| acc. gs2+gs3 | acc. ped |", "|---|---|---|---|---|---|"]
+    for label, row in results["table2"].items():
+        cells = [f"{row[k]['l1']:.3f} / {row[k]['ssim']:.3f}" if k in row else "-"
+                 for k in ("gs2", "gs3", "gs3-moving")]
+        accs = [f"{row[k]:.3f}" if k in row else "-" for k in ("acc_gs2+gs3", "acc_ped")]
+        lines.append(f"| {label} | " + " | ".join(cells + accs) + " |")
+    lines += ["", "### Future traversability with VUNet + GONet, k steps ahead", "",
+              "| set | k=1 | k=2 | k=3 | k=4 | missed untraversable at p_min 0.7 (k=1..4) |",
+              "|---|---|---|---|---|---|"]
+    for name, by_k in results["future"].items():
+        acc = [f"{by_k[k]['accuracy']:.3f}" for k in sorted(by_k)]
+        miss = ", ".join(f"{by_k[k]['missed_untraversable_p07']:.3f}" for k in sorted(by_k))
+        lines.append(f"| {name} | " + " | ".join(acc) + f" | {miss} |")
+    lines += ["", "GONet on the actual frames: " + ", ".join(
+        f"{k} {v:.3f}" for k, v in results["gonet_real"].items()),
+        "", "Counts: " + json.dumps(results["counts"])]
+    kin = results["table2"].get("(a) Kinect", {})
+    if "threshold_m" in kin:
+        lines.append(f"Kinect threshold (fit on validation): {kin['threshold_m']:.2f} m")
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,124 @@
+"""``vunet-gym train NAME``: train a model on the generated data sets and ship its weights.
+
+Names (every model is saved as a ``VUNet`` or ``GONet`` safetensors file plus JSON card in the
+weights folder, by default the package's ``vunet_gym/weights/``):
+
+- SNet family, trained on ``gs2`` pairs (robot moving in static buildings): ``snet`` (ED+S, the
+  paper's SNet) and the Table II baselines ``ed``, ``ed+gan``, ``unet``, ``unet+gan``, ``unet+s``;
+  each saved alone (no DNet) as ``<name>.safetensors``.
+- DNet family, trained on ``gs3`` triples (fixed robot, people walking) passed through the
+  trained ``snet`` with U(-0.05, 0.05) twist noise: ``dnet`` (U-net+S+M), saved with the SNet as
+  ``vunet.safetensors``, and the Table I variants ``dnet-ed+s+m``, ``dnet-unet+s``,
+  ``dnet-ed+s``, saved as ``vunet-<variant>.safetensors``.
+- ``gonet``: the three GONet stages on ``gs2`` + ``gs3`` (GAN and inverse generator on the
+  traversable training frames, the classifier on a small labelled set, every
+  ``LABELLED_STRIDE``-th training frame, with early stopping on the validation frames).
+"""
+
+from __future__ import annotations
+
+import subprocess
+import time
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from vunet_gym.api import WEIGHTS_DIR, GONet, VUNet
+from vunet_gym.datasets import WindowDataset
+from vunet_gym.models import SNET_VARIANTS, GONetModel, VUNetModel, build_dnet_variant
+from vunet_gym.training import (
+    DNetTrainConfig,
+    GONetTrainConfig,
+    SNetTrainConfig,
+    TrainResult,
+    train_dnet,
+    train_gonet,
+    train_snet,
+)
+
+SNET_FAMILY = {"snet": "ed+s", "ed": "ed", "ed+gan": "ed+gan", "unet": "unet",
+               "unet+gan": "unet+gan", "unet+s": "unet+s"}
+DNET_FAMILY = {"dnet": "unet+s+m", "dnet-ed+s+m": "ed+s+m", "dnet-unet+s": "unet+s",
+               "dnet-ed+s": "ed+s"}
+NAMES = (*SNET_FAMILY, *DNET_FAMILY, "gonet")
+LABELLED_STRIDE = 8
+
+
+def weights_file(name: str, weights_dir: Path = WEIGHTS_DIR) -> Path:
+    """Where model ``name``'s weights are saved."""
+    if name in DNET_FAMILY:
+        stem = "vunet" if name == "dnet" else f"vunet-{DNET_FAMILY[name]}"
+    else:
+        stem = name
+    return Path(weights_dir) / f"{stem}.safetensors"
+
+
+def _commit() -> str:
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                              text=True, check=True, cwd=Path(__file__).parent).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def _card(name: str, data: str, kinds: list[str], results: dict[str, TrainResult],
+          config: Any, train_items: int) -> dict[str, Any]:
+    return {
+        "name": name,
+        "data": {"root": str(data), "kinds": kinds, "train_windows": train_items,
+                 "split": "train (validation: val)"},
+        "training": {k: {"steps": r.steps, "epochs": len(r.history), "best_epoch": r.best_epoch,
+                         "best_val": r.best_val, "seconds": round(r.seconds, 1)}
+                     for k, r in results.items()},
+        "hyper": {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(config).items()
+                  if k not in ("progress", "resume", "device", "num_workers")},
+        "git_commit": _commit(),
+        "date": time.strftime("%Y-%m-%d"),
+    }
+
+
+def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path = WEIGHTS_DIR,
+                width: int = 8, epochs: int = 10, batch_size: int = 80,
+                max_steps_per_epoch: int | None = None, lr: float = 1e-4, bf16: bool = True,
+                seed: int = 0,
+                progress: bool = True) -> dict[str, Any]:
+    """Train ``name`` (see the module docstring), save its weights and card; returns the card."""
+    if name not in NAMES:
+        raise ValueError(f"unknown model {name!r}; expected one of {NAMES}")
+    torch.manual_seed(seed)
+    out_dir = Path(runs) / name
+    common = dict(out_dir=out_dir, epochs=epochs, batch_size=batch_size, lr=lr, seed=seed,
+                  bf16=bf16, max_steps_per_epoch=max_steps_per_epoch, progress=progress)
+    path = weights_file(name, weights_dir)
+    if name in SNET_FAMILY:
+        kinds = ["gs2"]
+        train, val = (WindowDataset(data, kinds, s, length=2) for s in ("train", "val"))
+        variant = SNET_VARIANTS[SNET_FAMILY[name]]
+        snet = variant.build(width=width)
+        config = SNetTrainConfig(**common, gan_weight=0.01 if variant.gan else 0.0)
+        results = {"snet": train_snet(snet, train, val, config)}
+        card = _card(name, data, kinds, results, config, len(train))
+        VUNet(VUNetModel(snet, None)).save_pretrained(path, card)
+    elif name in DNET_FAMILY:
+        kinds = ["gs3"]
+        snet = VUNet.from_pretrained(weights_file("snet", weights_dir)).model.snet
+        train, val = (WindowDataset(data, kinds, s, length=3) for s in ("train", "val"))
+        dnet = build_dnet_variant(DNET_FAMILY[name], width=width)
+        config = DNetTrainConfig(**common)
+        results = {"dnet": train_dnet(dnet, snet, train, val, config)}
+        card = _card(name, data, kinds, results, config, len(train))
+        VUNet(VUNetModel(snet, dnet)).save_pretrained(path, card)
+    else:
+        kinds = ["gs2", "gs3"]
+        train, val = (WindowDataset(data, kinds, s, length=1) for s in ("train", "val"))
+        labelled = WindowDataset(data, kinds, "train", length=1, stride=LABELLED_STRIDE)
+        model = GONetModel(width, 128)
+        # the classifier sees a small set: more epochs (early stopping), GAN stages ``epochs``
+        config = GONetTrainConfig(**(common | {"epochs": 5 * epochs}), gan_epochs=epochs,
+                                  invg_epochs=epochs)
+        results = train_gonet(model, train, val, labelled, val, config)
+        card = _card(name, data, kinds, results, config, len(train))
+        GONet(model).save_pretrained(path, card)
+    return {"weights": str(path), **card}
