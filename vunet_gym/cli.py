@@ -10,13 +10,14 @@ import sys
 def _demo(args: argparse.Namespace) -> None:
     from vunet_gym.demo import run_demo
 
-    summary = run_demo(args.out, steps=args.steps, seed=args.seed)
-    print(f"demo: {summary['steps']} steps in {summary['episodes']} episode(s), "
-          f"{summary['collisions']} collision(s), {summary['falls']} fall(s), "
-          f"{summary['goals']} goal(s) reached")
-    print(f"video:  {summary['video']}")
-    print(f"frames: {summary['frames_png']}")
-    print(f"views:  {summary['views_png']}")
+    s = run_demo(args.out, steps=args.steps, seed=args.seed, driver=args.driver)
+    print(f"demo: {s['steps']} steps of a {s['driver']} teleoperator under the multi-path VUNet "
+          f"shield in {s['episodes']} episode(s): {s['interventions']} intervention(s), "
+          f"{s['stops']} stop decision(s), {s['collisions']} collision(s), {s['falls']} fall(s), "
+          f"{s['goals']} goal(s) reached")
+    print(f"video: {s['video']}")
+    print(f"fig7:  {s['fig7_png']}")
+    print(f"views: {s['views_png']}")
 
 
 DEFAULT_EPISODES = {"gs2": 120, "gs3": 80, "gs3-moving": 40, "ped": 40}
@@ -102,12 +103,14 @@ def build_parser() -> argparse.ArgumentParser:
         "Units: metres, seconds, radians; twists are [v m/s, omega rad/s].")
     sub = parser.add_subparsers(dest="command", required=True)
 
-    demo = sub.add_parser("demo", help="drive a scripted teleoperator among crossing people and "
-                          "write a video and a PNG strip of camera frames")
+    demo = sub.add_parser("demo", help="a shielded teleop episode among crossing people with "
+                          "the shipped weights: video, Fig. 7-like PNG, camera views")
     demo.add_argument("--out", default="out/demo", help="output folder (default: out/demo)")
     demo.add_argument("--steps", type=int, default=90,
                       help="control periods of 1/3 s to drive (default: 90 = 30 s)")
     demo.add_argument("--seed", type=int, default=0, help="episode seed (default: 0)")
+    demo.add_argument("--driver", default="reckless", choices=["careful", "reckless", "noisy"],
+                      help="scripted teleoperator (default: reckless)")
     demo.set_defaults(func=_demo)
 
     gen = sub.add_parser("generate", help="generate a synthetic GO-Stanford-style data set "

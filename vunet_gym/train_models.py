@@ -11,8 +11,9 @@ weights folder, by default the package's ``vunet_gym/weights/``):
   ``vunet.safetensors``, and the Table I variants ``dnet-ed+s+m``, ``dnet-unet+s``,
   ``dnet-ed+s``, saved as ``vunet-<variant>.safetensors``.
 - ``gonet``: the three GONet stages on ``gs2`` + ``gs3`` (GAN and inverse generator on the
-  traversable training frames, the classifier on a small labelled set, every
-  ``LABELLED_STRIDE``-th training frame, with early stopping on the validation frames).
+  traversable training frames; the classifier, at lr 1e-4, on a smaller balanced labelled set
+  drawn from every ``LABELLED_STRIDE``-th training frame, with early stopping on a balanced
+  draw of the validation frames).
 """
 
 from __future__ import annotations
@@ -23,7 +24,9 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
+from torch.utils.data import Subset
 
 from vunet_gym.api import WEIGHTS_DIR, GONet, VUNet
 from vunet_gym.datasets import WindowDataset
@@ -43,7 +46,7 @@ SNET_FAMILY = {"snet": "ed+s", "ed": "ed", "ed+gan": "ed+gan", "unet": "unet",
 DNET_FAMILY = {"dnet": "unet+s+m", "dnet-ed+s+m": "ed+s+m", "dnet-unet+s": "unet+s",
                "dnet-ed+s": "ed+s"}
 NAMES = (*SNET_FAMILY, *DNET_FAMILY, "gonet")
-LABELLED_STRIDE = 8
+LABELLED_STRIDE = 2
 
 
 def weights_file(name: str, weights_dir: Path = WEIGHTS_DIR) -> Path:
@@ -77,6 +80,17 @@ def _card(name: str, data: str, kinds: list[str], results: dict[str, TrainResult
         "git_commit": _commit(),
         "date": time.strftime("%Y-%m-%d"),
     }
+
+
+def _balanced(data: WindowDataset, seed: int) -> Subset:
+    """As many traversable as untraversable single-frame windows (the paper's hand-labelled
+    GONet set is balanced): all of the rarer class and a seeded draw of the other."""
+    labels = np.array([bool(data.episodes[e]["traversable"][t]) for e, t in data.index])
+    pos, neg = np.flatnonzero(labels), np.flatnonzero(~labels)
+    n = min(len(pos), len(neg))
+    rng = np.random.default_rng(seed)
+    keep = np.concatenate([rng.choice(pos, n, replace=False), rng.choice(neg, n, replace=False)])
+    return Subset(data, np.sort(keep).tolist())
 
 
 def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path = WEIGHTS_DIR,
@@ -113,12 +127,14 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path = WE
     else:
         kinds = ["gs2", "gs3"]
         train, val = (WindowDataset(data, kinds, s, length=1) for s in ("train", "val"))
-        labelled = WindowDataset(data, kinds, "train", length=1, stride=LABELLED_STRIDE)
+        labelled = _balanced(WindowDataset(data, kinds, "train", length=1,
+                                           stride=LABELLED_STRIDE), seed)
         model = GONetModel(width, 128)
-        # the classifier sees a small set: more epochs (early stopping), GAN stages ``epochs``
-        config = GONetTrainConfig(**(common | {"epochs": 5 * epochs}), gan_epochs=epochs,
-                                  invg_epochs=epochs)
-        results = train_gonet(model, train, val, labelled, val, config)
+        # the classifier sees a smaller set: many more (early-stopped) epochs, at the paper's lr
+        # (at 1e-3 its sigmoid saturates at p = 1 on these unnormalised features)
+        config = GONetTrainConfig(**(common | {"epochs": 20 * epochs}), gan_epochs=epochs,
+                                  invg_epochs=epochs, classifier_lr=1e-4, patience=10)
+        results = train_gonet(model, train, val, labelled, _balanced(val, seed), config)
         card = _card(name, data, kinds, results, config, len(train))
         GONet(model).save_pretrained(path, card)
     return {"weights": str(path), **card}

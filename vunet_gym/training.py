@@ -105,6 +105,7 @@ class GONetTrainConfig(TrainConfig):
     gan_weight_decay: float = 1e-5
     invg_epochs: int = 10
     invg_lambda: float = 0.1
+    classifier_lr: float | None = None  # None: ``lr``
     patience: int = 5
     flip: bool = True
 
@@ -510,7 +511,7 @@ def train_gonet(
 
     # 3. classifier
     invg.requires_grad_(False)
-    opt_c = torch.optim.Adam(model.classifier.parameters(), lr=config.lr)
+    opt_c = torch.optim.Adam(model.classifier.parameters(), lr=config.classifier_lr or config.lr)
 
     def squared_errors(batch: Batch, g: torch.Generator | None) -> torch.Tensor:
         images, labels = batch["images"], batch["traversable"].float()
