@@ -47,6 +47,7 @@ TABLE2 = [
 TABLE1 = [("OF", "of"), ("ED+S", "dnet-ed+s"), ("U-net+S", "dnet-unet+s"),
           ("ED+S+M", "dnet-ed+s+m"), ("U-net+S+M", "dnet")]
 _BATCH = 32
+SYNTHESIS_SETS = ("gs2", "gs3", "gs3-moving", "ped")
 
 
 @dataclass
@@ -140,8 +141,7 @@ def evaluate(root: str, out: str, weights_dir: Path = WEIGHTS_DIR, per_class: in
     ``out/fig5_static.png`` and ``out/fig5_dynamic.png``. Returns the JSON dict."""
     os.makedirs(out, exist_ok=True)
     models = Models(weights_dir)
-    synth = {kind: all_windows(_episodes(root, [kind], "test"))
-             for kind in ("gs2", "gs3", "gs3-moving")}
+    synth = {kind: all_windows(_episodes(root, [kind], "test")) for kind in SYNTHESIS_SETS}
     trav_eps = {"gs2+gs3": _episodes(root, ["gs2", "gs3"], "test"),
                 "ped": _episodes(root, ["ped"], "test")}
     trav = {}
@@ -250,10 +250,10 @@ def format_tables(results: dict) -> str:
              + " |", "",
              "### Table II: view synthesis (L1 / SSIM) and future traversability accuracy", "",
              "| model | gs2 static | gs3 people, fixed robot | gs3-moving people + robot "
-             "| acc. gs2+gs3 | acc. ped |", "|---|---|---|---|---|---|"]
+             "| ped crossing | acc. gs2+gs3 | acc. ped |", "|---|---|---|---|---|---|---|"]
     for label, row in results["table2"].items():
         cells = [f"{row[k]['l1']:.3f} / {row[k]['ssim']:.3f}" if k in row else "-"
-                 for k in ("gs2", "gs3", "gs3-moving")]
+                 for k in SYNTHESIS_SETS]
         accs = [f"{row[k]:.3f}" if k in row else "-" for k in ("acc_gs2+gs3", "acc_ped")]
         lines.append(f"| {label} | " + " | ".join(cells + accs) + " |")
     lines += ["", "### Future traversability with VUNet + GONet, k steps ahead", "",
