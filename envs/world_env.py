@@ -81,6 +81,17 @@ def default_config() -> dict[str, Any]:
     }
 
 
+def check_action(action, space: spaces.Box) -> np.ndarray:
+    """(2,) float64 twist [v, omega] clipped to ``space``; ValueError on a wrong shape or a
+    NaN / inf entry (Gymnasium's convention: finite out-of-range actions are clipped)."""
+    a = np.asarray(action, np.float64)
+    if a.shape != (2,):
+        raise ValueError(f"action must have shape (2,) [v, omega], got shape {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"action contains NaN or inf: {a.tolist()}")
+    return np.clip(a, space.low, space.high)
+
+
 class WorldEnv(gym.Env):
     """A Turtlebot-like robot with a THETA-S-like camera in a procedural building.
 
@@ -286,12 +297,7 @@ class WorldEnv(gym.Env):
         return out
 
     def _check_action(self, action) -> np.ndarray:
-        a = np.asarray(action, np.float64)
-        if a.shape != (2,):
-            raise ValueError(f"action must have shape (2,) [v, omega], got shape {a.shape}")
-        if not np.all(np.isfinite(a)):
-            raise ValueError(f"action contains NaN or inf: {a.tolist()}")
-        return np.clip(a, self.action_space.low, self.action_space.high)
+        return check_action(action, self.action_space)
 
     def _odometry(self, before: np.ndarray, after: np.ndarray) -> np.ndarray:
         """Measured twist (2,) [v, omega] over the last control period, in the robot frame."""

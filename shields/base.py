@@ -31,6 +31,7 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from vunet_gym.envs.world_env import check_action
 from vunet_gym.shields import decision as dc
 
 MODES = ("early_warning", "multipath")
@@ -188,10 +189,5 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return p, ""
 
     def _check_action(self, action) -> np.ndarray:
-        a = np.asarray(action, np.float32)
-        if a.shape != (2,):
-            raise ValueError(f"action must have shape (2,) [v, omega], got shape {a.shape}")
-        if not np.all(np.isfinite(a)):
-            raise ValueError(f"action contains NaN or inf: {a.tolist()}")
-        space = self.env.action_space
-        return np.clip(a, space.low, space.high).astype(np.float32)
+        return check_action(np.asarray(action, np.float32), self.env.action_space).astype(
+            np.float32)
