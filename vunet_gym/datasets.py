@@ -28,12 +28,7 @@ import torch
 from torch.utils.data import Dataset
 
 from vunet_gym.datagen import KINDS, SPLITS
-
-
-def to_tensor(images: np.ndarray) -> torch.Tensor:
-    """uint8 (..., H, W, 3) -> float32 (..., 3, H, W) in [-1, 1]."""
-    x = torch.from_numpy(np.ascontiguousarray(images)).float().sub_(128.0).div_(128.0)
-    return x.movedim(-1, -3)
+from vunet_gym.models.images import to_float
 
 
 def _check_choice(name: str, values: Sequence[str], valid: Sequence[str]) -> list[str]:
@@ -100,7 +95,7 @@ class WindowDataset(Dataset):
     def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
         e, t = self.index[i]
         ep, sl = self.episodes[e], slice(t, t + self.length)
-        return {"images": to_tensor(ep["images"][sl]),
+        return {"images": to_float(ep["images"][sl]),
                 "twists": torch.from_numpy(ep["odom_twist"][sl].astype(np.float32)),
                 "commands": torch.from_numpy(ep["twist"][sl].astype(np.float32)),
                 "traversable": torch.from_numpy(ep["traversable"][sl].astype(bool))}
@@ -127,7 +122,7 @@ class FrameDataset(Dataset):
         return len(self.labels)
 
     def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
-        return {"image": to_tensor(self.images[i]), "label": torch.tensor(bool(self.labels[i]))}
+        return {"image": to_float(self.images[i]), "label": torch.tensor(bool(self.labels[i]))}
 
 
 def balanced_targets(episodes: Sequence[dict[str, np.ndarray]], per_class: int, before: int = 4,

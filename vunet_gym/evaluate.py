@@ -27,10 +27,10 @@ import torch
 from tqdm import tqdm
 
 from vunet_gym.api import WEIGHTS_DIR, GONet, VUNet
-from vunet_gym.datasets import balanced_targets, episode_files, load_episode, to_tensor
+from vunet_gym.datasets import balanced_targets, episode_files, load_episode
 from vunet_gym.metrics import l1, ssim
 from vunet_gym.models import DepthThresholdClassifier, OpticalFlowExtrapolation, VUNetModel
-from vunet_gym.models.images import to_uint8
+from vunet_gym.models.images import to_float, to_uint8
 from vunet_gym.train_models import weights_file
 from vunet_gym.video import strip, write_png
 
@@ -120,7 +120,7 @@ def predict(model: VUNet, targets: Targets) -> np.ndarray:
     out = []
     for i in range(0, len(targets.images), _BATCH):
         sl = slice(i, i + _BATCH)
-        frames = to_tensor(targets.images[sl])  # (B, k+2, 3, H, W)
+        frames = to_float(targets.images[sl])  # (B, k+2, 3, H, W)
         pred = model.rollout(frames[:, 0], frames[:, 1], torch.from_numpy(targets.prev_twist[sl]),
                              torch.from_numpy(targets.twists[sl])[:, None])
         out.append(to_uint8(pred[:, 0].cpu()))

@@ -10,11 +10,16 @@ import numpy as np
 import torch
 
 
+def to_float(images: np.ndarray) -> torch.Tensor:
+    """uint8 (..., H, W, 3) -> float32 (..., 3, H, W) in [-1, 1), any leading dimensions."""
+    x = torch.from_numpy(np.ascontiguousarray(images)).float().sub_(128.0).div_(128.0)
+    return x.movedim(-1, -3)
+
+
 def to_model(images: np.ndarray) -> torch.Tensor:
     """uint8 (H, W, 3) or (N, H, W, 3) -> float32 (N, 3, H, W) in [-1, 1)."""
-    x = torch.from_numpy(np.ascontiguousarray(images))
-    x = x[None] if x.ndim == 3 else x
-    return (x.permute(0, 3, 1, 2).float() - 128.0) / 128.0
+    x = to_float(images)
+    return x[None] if x.ndim == 3 else x
 
 
 def to_uint8(images: torch.Tensor) -> np.ndarray:
