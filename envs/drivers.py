@@ -12,6 +12,9 @@ Styles:
 - ``noisy``: ``careful`` plus joypad noise and occasional random jolts.
 - ``joypad``: GS2-like human driving: switches between cruising, turning, stopping, reversing a
   little and approaching things (which sometimes ends in a collision or a fall).
+
+``PersistentReckless`` is the reckless driver that keeps trying once a shield holds it (the
+closed-loop evaluation's reckless teleoperator).
 """
 
 from __future__ import annotations
@@ -153,3 +156,29 @@ class Driver:
         best = _ANGLES[int(np.argmax(np.minimum(free, 2.0) - 0.3 * np.abs(_ANGLES)))]
         v = self._speed * float(np.clip(free[len(_ANGLES) // 2] / 0.8, 0.0, 1.0))
         return np.array([v, 1.2 * best]) + noise
+
+
+class PersistentReckless:
+    """``Driver("reckless")`` that keeps trying: once held still for two periods (by a shield),
+    it turns on the spot for 1-3 s in a random direction, then charges the nearest obstacle
+    again. Identical to the plain reckless driver until it is first held, so the unshielded
+    reference runs are unchanged; its own seeded generator."""
+
+    def __init__(self, seed: int) -> None:
+        self.driver = Driver("reckless", seed=seed)
+        self.rng = np.random.default_rng([seed, 1])
+        self._poses: list[np.ndarray] = []
+        self._turn_left, self._omega = 0, 0.0
+
+    def __call__(self, env) -> np.ndarray:
+        pose = np.array(env.unwrapped.robot.pose())
+        self._poses = (self._poses + [pose])[-3:]
+        if self._turn_left > 0:
+            self._turn_left -= 1
+            return np.array([0.0, self._omega], np.float32)
+        if len(self._poses) == 3 and np.ptp(np.array(self._poses)[:, :2], axis=0).max() < 0.02:
+            self._turn_left = int(self.rng.integers(3, 10))
+            self._omega = float(self.rng.choice([-1.0, 1.0]))
+            self._poses = []
+            return np.array([0.0, self._omega], np.float32)
+        return self.driver(env)

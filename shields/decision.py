@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 W_MAX = 1.0  # rad/s, the robot's angular velocity limit
+CREEP = 0.05  # m/s: multi-path never steers a proposal this slow (or reversing) into a path
 
 
 def path_names(paths: int) -> tuple[str, ...]:
@@ -108,14 +109,17 @@ def decide_multipath(p_proposed: np.ndarray, p_paths: np.ndarray, twists: np.nda
     ``p_proposed`` (H + 1,) scores the proposed action held for H periods, ``p_paths`` (P, H + 1)
     the paths with commands ``twists`` (P, 2). Keep the proposed action if it is safe; else take
     the safe path with the highest minimum probability over the predicted steps (ties: the one
-    whose omega is closest to the proposed omega); else stop. Alarm when the proposed action is
-    unsafe or warns.
+    whose omega is closest to the proposed omega); else stop. A proposal that does not drive
+    forward (v <= ``CREEP``: standing, turning on the spot) is only ever stopped, never replaced
+    by a path at v_max: in closed loop, steering a driver's turn on the spot into a path drove the
+    robot into the obstacle it was turning away from. Alarm when the proposed action is unsafe or
+    warns.
     """
     mine = np.asarray(p_proposed)[None]
     alarm = bool(unsafe(mine, p_min, stop_steps)[0] or warns(mine, p_min, stop_steps)[0])
     if not unsafe(mine, p_min, stop_steps)[0]:
         return Decision(np.asarray(proposed, np.float32), "proposed", alarm, False)
-    safe = ~unsafe(p_paths, p_min, stop_steps)
+    safe = ~unsafe(p_paths, p_min, stop_steps) & (proposed[0] > CREEP)
     if not safe.any():
         return Decision(stop_action(proposed, turn_on_stop), "stop", alarm, True)
     worst = np.where(safe, p_paths[:, 1:].min(axis=1), -np.inf)

@@ -10,26 +10,38 @@ decision rules as the learned shield then apply, so the gap between the two is p
 from __future__ import annotations
 
 import numpy as np
+from vunet_gym.shields import decision as dc
 from vunet_gym.shields.base import Shield
+
+
+def _score_steps(traversable_now: bool, steps: list[dict], horizon: int) -> np.ndarray:
+    """(horizon + 1,) ground-truth scores of one simulated row: p(t) = ``traversable_now``,
+    p(t + k) = the k-th step's view traversable with no collision or fall up to it."""
+    p = np.zeros(horizon + 1)
+    p[0] = float(traversable_now)
+    for k, step in enumerate(steps, start=1):
+        if step["collision"] or step["fall"]:
+            break
+        p[k] = float(step["traversable"])
+    return p
 
 
 def lookahead_scores(world, twists: np.ndarray) -> np.ndarray:
     """Ground-truth scores (rows, H + 1) of the twist sequences ``twists`` (rows, H, 2) from the
     current state of ``world`` (a :class:`~vunet_gym.envs.world_env.WorldEnv`)."""
-    rows, horizon = twists.shape[:2]
-    p = np.zeros((rows, horizon + 1))
-    p[:, 0] = float(world.traversable())
-    for i, seq in enumerate(twists):
-        for k, step in enumerate(world.simulate(seq), start=1):
-            if step["collision"] or step["fall"]:
-                break
-            p[i, k] = float(step["traversable"])
-    return p
+    now = world.traversable()
+    return np.stack([_score_steps(now, world.simulate(seq), twists.shape[1]) for seq in twists])
 
 
-def proposal_collides(world, action: np.ndarray, horizon: int) -> bool:
-    """True if holding ``action`` (2,) for ``horizon`` periods collides or falls (privileged)."""
-    return any(s["collision"] or s["fall"] for s in world.simulate(np.tile(action, (horizon, 1))))
+def judge_proposal(world, action: np.ndarray, horizon: int, p_min: float,
+                   stop_steps: int) -> tuple[bool, bool]:
+    """Privileged verdict on holding ``action`` (2,) for ``horizon`` periods: (it collides or
+    falls, the oracle shield finds it safe: none of its ground-truth p(t) .. p(t + stop_steps)
+    is below ``p_min``)."""
+    steps = world.simulate(np.tile(action, (horizon, 1)))
+    p = _score_steps(world.traversable(), steps, horizon)
+    collides = any(s["collision"] or s["fall"] for s in steps)
+    return collides, not bool(dc.unsafe(p[None], p_min, stop_steps)[0])
 
 
 class OracleShield(Shield):

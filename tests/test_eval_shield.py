@@ -7,23 +7,24 @@ import os
 import gymnasium as gym
 import numpy as np
 import pytest
-from vunet_gym.envs.drivers import Driver
+from vunet_gym.envs.drivers import Driver, PersistentReckless
 
 import vunet_gym  # noqa: F401  (registers the ids)
 from vunet_gym.eval_shield import (
     EvalConfig,
-    PersistentReckless,
     lead_time,
     run_eval,
     summarise,
 )
 
 
-def record(seed, violation=None, first=None, warn=(), steps=30, success=False, false_stops=0):
+def record(seed, violation=None, first=None, warn=(), steps=30, success=False, false_stops=0,
+           needless_stops=0):
     return {"seed": seed, "steps": steps, "collision": violation is not None, "fall": False,
             "success": success, "violation_step": violation, "distance": 1.0,
             "interventions": int(first is not None), "stops": 0, "steers": 0, "alarms": 0,
-            "false_stops": false_stops, "failures": 0, "first_intervention": first,
+            "false_stops": false_stops, "needless_stops": needless_stops, "failures": 0,
+            "first_intervention": first,
             "warn_steps": list(warn)}
 
 
@@ -37,12 +38,14 @@ def test_lead_time():
 def test_summarise_against_the_unshielded_reference():
     reference = [record(0, violation=10), record(1, violation=5), record(2)]
     shielded = [record(0, first=8, warn=[7, 8]), record(1, violation=5, warn=[]),
-                record(2, first=3, warn=[3], false_stops=1, success=True, steps=12)]
+                record(2, first=3, warn=[3], false_stops=1, needless_stops=2, success=True,
+                       steps=12)]
     s = summarise(shielded, reference)
     assert s["violations"] == 1 and s["avoided"] == pytest.approx(0.5)
     assert s["lead_times"] == 1 and s["lead_misses"] == 1
     assert s["lead_time_s"] == pytest.approx(4 / 3)
     assert s["false_stop_rate"] == pytest.approx(1 / 72)
+    assert s["needless_stop_rate"] == pytest.approx(2 / 72)
     assert s["time_to_goal_s"] == pytest.approx(4.0) and s["success_rate"] == pytest.approx(1 / 3)
 
 
@@ -61,7 +64,7 @@ def test_persistent_reckless_matches_reckless_until_held():
 def test_tiny_grid_writes_tables_and_resumes(tmp_path, monkeypatch):
     import vunet_gym.eval_shield as ev
 
-    monkeypatch.setattr(ev, "held_out_buildings", lambda: [3])
+    monkeypatch.setattr(ev, "held_out_buildings", lambda split="test": [3])
     cfg = EvalConfig(out=str(tmp_path), scenarios=("Static",), drivers=("reckless",),
                      shields=("none", "depth"), episodes=2, max_steps=15, depth_threshold=0.6)
     report = run_eval(cfg)

@@ -147,6 +147,17 @@ def test_turning_on_the_spot_is_never_an_intervention():
     shield.close()
 
 
+def test_turning_on_the_spot_is_not_steered_into_a_safe_path():
+    # the proposals' views are blocked, the paths' (v = 0.5) clear: the turn goes on
+    shield = shielded(lambda v, w, s: 0.3 if v < 0.4 and s >= 1 else 0.9)
+    info = step(shield, [0.0, 0.8])
+    assert info["source"] == "stop" and info["alarm"] and not info["intervened"]
+    np.testing.assert_allclose(info["executed"], [0.0, 0.8])
+    forward = step(shield, [0.3, 0.8])  # a proposal driving forward is steered
+    assert forward["source"] == "LL" and forward["intervened"]
+    shield.close()
+
+
 # ---------------------------------------------------------------------------- fail safe, info
 class Broken(StubVUNet):
     def predict(self, *args):

@@ -17,7 +17,7 @@ import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, Literal, NamedTuple
+from typing import Any, Literal, NamedTuple, Self
 
 import numpy as np
 import safetensors.torch
@@ -168,7 +168,45 @@ class _Runner:
         return x.to(self.device).contiguous(memory_format=torch.channels_last)
 
 
-class VUNet:
+class _Pretrained:
+    """What VUNet and GONet share: the float32 source model, safetensors + card I/O."""
+
+    _name: str  # weights stem and TRAIN_COMMANDS key
+
+    def __init__(self, model: nn.Module, device: str | torch.device, precision: Precision):
+        self._runner = _Runner(model, device, precision)
+
+    @classmethod
+    def _build(cls, config: dict[str, Any]) -> nn.Module:
+        """The untrained model of a card's ``config``."""
+        raise NotImplementedError
+
+    def _config(self) -> dict[str, Any]:
+        """The architecture recorded in the card."""
+        raise NotImplementedError
+
+    @classmethod
+    def from_pretrained(
+        cls,
+        path: str | Path | None = None,
+        *,
+        device: str | torch.device = "cpu",
+        precision: Precision = "auto",
+    ) -> Self:
+        """Load safetensors weights and their JSON card (default: the shipped
+        ``vunet_gym/weights/<vunet|gonet>.safetensors``); no network access."""
+        path = Path(path) if path is not None else _default_weights(cls._name)
+        model = cls._build(load_card(path, cls._name)["config"])
+        model.load_state_dict(safetensors.torch.load_file(path))
+        return cls(model, device=device, precision=precision)
+
+    def save_pretrained(self, path: str | Path, card: dict[str, Any]) -> None:
+        """Write the weights (safetensors) at ``path`` and ``card`` plus the architecture
+        (``config``) as JSON beside it, atomically."""
+        save_weights(self.model, path, {**card, "config": self._config()})
+
+
+class VUNet(_Pretrained):
     """Predict the images the robot would see after candidate velocity commands.
 
     Args:
@@ -180,6 +218,8 @@ class VUNet:
         precision: "bf16" (autocast, bfloat16 weights), "fp32", or "auto" (bf16 where the
             device runs it natively).
     """
+
+    _name = "vunet"
 
     def __init__(
         self,
@@ -193,7 +233,7 @@ class VUNet:
         if model is None:
             model = VUNetModel(SNet(width, image_size), DNet(width, image_size))
         self.image_size = model.snet.config["image_size"]
-        self._runner = _Runner(model, device, precision)
+        super().__init__(model, device, precision)
 
     @property
     def model(self) -> VUNetModel:
@@ -201,31 +241,16 @@ class VUNet:
         return self._runner.module
 
     @classmethod
-    def from_pretrained(
-        cls,
-        path: str | Path | None = None,
-        *,
-        device: str | torch.device = "cpu",
-        precision: Precision = "auto",
-    ) -> VUNet:
-        """Load safetensors weights and their JSON card (default: the shipped
-        ``vunet_gym/weights/vunet.safetensors``); no network access."""
-        path = Path(path) if path is not None else _default_weights("vunet")
-        config = load_card(path, "vunet")["config"]
+    def _build(cls, config: dict[str, Any]) -> VUNetModel:
         dnet = DNet(**config["dnet"]) if config.get("dnet") else None
-        model = VUNetModel(SNet(**config["snet"]), dnet)
-        model.load_state_dict(safetensors.torch.load_file(path))
-        return cls(model, device=device, precision=precision)
+        return VUNetModel(SNet(**config["snet"]), dnet)
 
-    def save_pretrained(self, path: str | Path, card: dict[str, Any]) -> None:
-        """Write the weights (safetensors) at ``path`` and ``card`` plus the architecture
-        (``config``) as JSON beside it, atomically."""
+    def _config(self) -> dict[str, Any]:
         dnet = self.model.dnet
         if dnet is not None and not isinstance(dnet, DNet):
             raise ValueError("only a learned DNet can be saved; this model's DNet is "
                              f"{type(dnet).__name__}")
-        config = {"snet": self.model.snet.config, "dnet": dnet.config if dnet else None}
-        save_weights(self.model, path, {**card, "config": config})
+        return {"snet": self.model.snet.config, "dnet": dnet.config if dnet else None}
 
     def rollout(
         self,
@@ -270,7 +295,7 @@ class VUNet:
         return out.numpy() if c.numpy else out
 
 
-class GONet:
+class GONet(_Pretrained):
     """Traversability probability of images (1 = traversable), the GONet of the paper.
 
     Args:
@@ -278,6 +303,8 @@ class GONet:
             ``image_size`` and ``temporal`` (GONet-t, with an LSTM over time).
         device, precision: as for ``VUNet``.
     """
+
+    _name = "gonet"
 
     def __init__(
         self,
@@ -293,7 +320,7 @@ class GONet:
             model = GONetModel(width, image_size, temporal=temporal)
         self.image_size = model.config["image_size"]
         self.temporal = model.temporal
-        self._runner = _Runner(model, device, precision)
+        super().__init__(model, device, precision)
 
     @property
     def model(self) -> GONetModel:
@@ -301,24 +328,11 @@ class GONet:
         return self._runner.module
 
     @classmethod
-    def from_pretrained(
-        cls,
-        path: str | Path | None = None,
-        *,
-        device: str | torch.device = "cpu",
-        precision: Precision = "auto",
-    ) -> GONet:
-        """Load safetensors weights and their JSON card (default: the shipped
-        ``vunet_gym/weights/gonet.safetensors``); no network access."""
-        path = Path(path) if path is not None else _default_weights("gonet")
-        model = GONetModel(**load_card(path, "gonet")["config"])
-        model.load_state_dict(safetensors.torch.load_file(path))
-        return cls(model, device=device, precision=precision)
+    def _build(cls, config: dict[str, Any]) -> GONetModel:
+        return GONetModel(**config)
 
-    def save_pretrained(self, path: str | Path, card: dict[str, Any]) -> None:
-        """Write the weights (safetensors) at ``path`` and ``card`` plus ``config`` as JSON
-        beside it, atomically."""
-        save_weights(self.model, path, {**card, "config": self.model.config})
+    def _config(self) -> dict[str, Any]:
+        return self.model.config
 
     def probabilities(
         self, images: torch.Tensor, state: LSTMState | None = None

@@ -24,9 +24,11 @@ def _eval_shield(args: argparse.Namespace) -> None:
     from vunet_gym.eval_shield import EvalConfig, run_eval
 
     extra = {"p_min": args.p_min} if args.p_min is not None else {}
-    cfg = EvalConfig(args.out, args.scenarios, args.drivers, args.shields, args.episodes,
-                     args.max_steps, args.seed, args.mode, args.depth_threshold,
-                     args.fit_frames, extra)
+    cfg = EvalConfig(out=args.out, scenarios=args.scenarios, drivers=args.drivers,
+                     shields=args.shields, episodes=args.episodes, max_steps=args.max_steps,
+                     seed=args.seed, split=args.split, mode=args.mode,
+                     depth_threshold=args.depth_threshold, fit_frames=args.fit_frames,
+                     extra=extra)
     report = run_eval(cfg, workers=args.workers)
     print(f"depth threshold {report['depth_threshold']['threshold']:.2f} m")
     for r in report["results"]:
@@ -90,6 +92,9 @@ def add_shield_commands(sub: argparse._SubParsersAction) -> None:
                     help="control periods of 1/3 s per episode (default: 150 = 50 s)")
     ev.add_argument("--seed", type=int, default=0,
                     help="episode i uses seed 1000 * SEED + i (default: 0)")
+    ev.add_argument("--split", choices=("test", "val"), default="test",
+                    help="buildings to drive: held-out test, or validation for choosing "
+                    "shield parameters (default: test)")
     ev.add_argument("--mode", choices=("multipath", "early_warning"), default="multipath",
                     help="shield mode (default: multipath)")
     ev.add_argument("--p-min", type=float, default=None, help="traversable-probability "

@@ -1,7 +1,7 @@
 """``vunet-gym eval-shield``: closed-loop evaluation of the shields with scripted teleoperators.
 
 Grid: scenario (Static, Pedestrians, Crossing) x driver (careful, reckless, noisy; the reckless
-one keeps trying after a shield holds it, see ``PersistentReckless``) x shield (none, vunet,
+one keeps trying after a shield holds it, ``drivers.PersistentReckless``) x shield (none, vunet,
 depth, oracle); each cell drives the same seeded episodes (seed ``1000 * seed +
 i``, a held-out "test" building of ``building_splits(0, 40)``), so a shield's run of episode i
 equals the unshielded run up to its first intervention.
@@ -9,13 +9,16 @@ equals the unshielded run up to its first intervention.
 Per cell (``summarise``): episodes and steps; collisions, falls and their sum ("violations");
 ``avoided`` = 1 - violations / violations without a shield (same seeds); interventions (stops and
 steers) and alarms per step; ``false_stop_rate``: steps where the shield stopped or steered
-although holding the proposed action for ``horizon`` periods would not have collided or fallen
-(privileged look-ahead, ``WorldEnv.simulate``), per step; alarm lead time: for each episode whose
-unshielded run collides or falls at step T, the time from the start of the shield's warning
-(consecutive steps with an alarm or an intervention) in progress at its first intervention (or at
-T if it never intervened) to the end of period T, in seconds, ``(T - start + 1) * dt``; an
-episode with no warning in progress is a miss; distance travelled (m) and time to goal (s, over
-the episodes that reach it).
+although the oracle finds the proposed action safe (its ground-truth scores of the proposal held
+for ``horizon`` periods pass the shield's own stop rule, ``oracle_shield.judge_proposal``), per
+step; ``needless_stop_rate``: steps where it stopped or steered although holding the proposal
+for ``horizon`` periods would not have collided or fallen (a looser test: the oracle itself
+intervenes on such steps when the view ahead is blocked but not yet hit); alarm lead time:
+for each episode whose unshielded run collides or falls at step T, the time from the start of
+the shield's warning (consecutive steps with an alarm or an intervention) in progress at its
+first intervention (or at T if it never intervened) to the end of period T, in seconds,
+``(T - start + 1) * dt``; an episode with no warning in progress is a miss; distance travelled
+(m) and time to goal (s, over the episodes that reach it).
 
 Files under ``--out``: ``cells/<scenario>-<driver>-<shield>.json`` (one per cell, rewritten
 atomically after every episode, so a killed run resumes at the episode in flight, and a larger
@@ -56,6 +59,7 @@ class EvalConfig:
     episodes: int = 20
     max_steps: int = 150
     seed: int = 0
+    split: str = "test"  # the buildings driven: "test" (held out) or "val" (for tuning)
     mode: str = "multipath"
     depth_threshold: float | None = None  # metres; None = fit on validation buildings
     fit_frames: int = 600
@@ -63,7 +67,7 @@ class EvalConfig:
 
     def cell_key(self, shield: str, depth_threshold: float) -> dict[str, Any]:
         """What a cell's episodes depend on (more ``episodes`` extend a cell)."""
-        key = {"max_steps": self.max_steps, "seed": self.seed}
+        key = {"max_steps": self.max_steps, "seed": self.seed, "split": self.split}
         if shield != "none":
             key |= {"mode": self.mode, **self.extra}
         if shield == "depth":
@@ -85,9 +89,12 @@ def write_json_atomic(path: str, obj: Any) -> None:
         raise
 
 
-def held_out_buildings() -> list[int]:
-    """The "test" buildings of the default data sets (``building_splits(0, 40)``)."""
-    return sorted(b for b, s in building_splits(0, 40).items() if s == "test")
+def held_out_buildings(split: str = "test") -> list[int]:
+    """The ``split`` ("test" or "val") buildings of the default data sets
+    (``building_splits(0, 40)``); "val" is for choosing shield parameters."""
+    if split not in ("val", "test"):
+        raise ValueError(f"split must be 'val' or 'test', got {split!r}")
+    return sorted(b for b, s in building_splits(0, 40).items() if s == split)
 
 
 def make_env(scenario: str, shield: str, max_steps: int, buildings: list[int],
@@ -106,46 +113,18 @@ def make_env(scenario: str, shield: str, max_steps: int, buildings: list[int],
 
 
 # ---------------------------------------------------------------------------- drivers
-class PersistentReckless:
-    """``Driver("reckless")`` that keeps trying: once held still for two periods (by a shield),
-    it turns on the spot for 1-3 s in a random direction, then charges the nearest obstacle
-    again. Identical to the plain reckless driver until it is first held, so the unshielded
-    reference runs are unchanged; its own seeded generator."""
-
-    def __init__(self, seed: int) -> None:
-        from vunet_gym.envs.drivers import Driver
-
-        self.driver = Driver("reckless", seed=seed)
-        self.rng = np.random.default_rng([seed, 1])
-        self._poses: list[np.ndarray] = []
-        self._turn_left, self._omega = 0, 0.0
-
-    def __call__(self, env) -> np.ndarray:
-        pose = np.array(env.unwrapped.robot.pose())
-        self._poses = (self._poses + [pose])[-3:]
-        if self._turn_left > 0:
-            self._turn_left -= 1
-            return np.array([0.0, self._omega], np.float32)
-        if len(self._poses) == 3 and np.ptp(np.array(self._poses)[:, :2], axis=0).max() < 0.02:
-            self._turn_left = int(self.rng.integers(3, 10))
-            self._omega = float(self.rng.choice([-1.0, 1.0]))
-            self._poses = []
-            return np.array([0.0, self._omega], np.float32)
-        return self.driver(env)
-
-
 def make_driver(style: str, seed: int):
     """The evaluation's scripted teleoperator ``style`` (careful, reckless, noisy), seeded."""
-    from vunet_gym.envs.drivers import Driver
+    from vunet_gym.envs.drivers import Driver, PersistentReckless
 
     return PersistentReckless(seed) if style == "reckless" else Driver(style, seed=seed)
 
 
 # ---------------------------------------------------------------------------- episodes
-def run_episode(env, driver: Callable, seed: int, horizon: int) -> dict[str, Any]:
+def run_episode(env, driver: Callable, seed: int) -> dict[str, Any]:
     """Drive one episode with ``driver(env) -> action``; the per-episode record (see the module
     docstring; step indices count from 0, ``warn_steps`` lists the steps with a warning)."""
-    from vunet_gym.shields.oracle_shield import proposal_collides
+    from vunet_gym.shields.oracle_shield import judge_proposal
 
     _, info = env.reset(seed=seed)
     world, shield = env.unwrapped, env if hasattr(env, "assess") else None
@@ -153,7 +132,8 @@ def run_episode(env, driver: Callable, seed: int, horizon: int) -> dict[str, Any
                            "collision": False, "fall": False, "success": False,
                            "violation_step": None, "distance": 0.0, "interventions": 0,
                            "stops": 0, "steers": 0, "alarms": 0, "false_stops": 0,
-                           "failures": 0, "first_intervention": None, "warn_steps": []}
+                           "needless_stops": 0, "failures": 0, "first_intervention": None,
+                           "warn_steps": []}
     pose, t, done = info["pose"][:2], 0, False
     while not done:
         action = driver(env)
@@ -165,7 +145,10 @@ def run_episode(env, driver: Callable, seed: int, horizon: int) -> dict[str, Any
                 rec["interventions"] += 1
                 rec["stops"] += verdict["source"] == "stop"
                 rec["steers"] += verdict["source"] != "stop"
-                rec["false_stops"] += not proposal_collides(world, verdict["proposed"], horizon)
+                collides, safe = judge_proposal(world, verdict["proposed"], shield.horizon,
+                                                shield.p_min, shield.stop_steps)
+                rec["false_stops"] += safe
+                rec["needless_stops"] += not collides
                 if rec["first_intervention"] is None:
                     rec["first_intervention"] = t
             rec["alarms"] += verdict["alarm"]
@@ -224,12 +207,11 @@ def run_cell(cfg: EvalConfig, scenario: str, driver: str, shield: str,
         kwargs = {"mode": cfg.mode, **cfg.extra} if shield != "none" else {}
         if shield == "depth":
             kwargs["threshold"] = depth_threshold
-        env = make_env(scenario, shield, cfg.max_steps, held_out_buildings(), kwargs)
-        horizon = int(cfg.extra.get("horizon", 4))
+        env = make_env(scenario, shield, cfg.max_steps, held_out_buildings(cfg.split), kwargs)
         try:
             for i in range(len(episodes), cfg.episodes):
                 seed = 1000 * cfg.seed + i
-                episodes.append(run_episode(env, make_driver(driver, seed), seed, horizon))
+                episodes.append(run_episode(env, make_driver(driver, seed), seed))
                 write_json_atomic(path, cell)
                 if progress is not None:
                     progress.update(1)
@@ -299,6 +281,7 @@ def summarise(episodes: list[dict[str, Any]],
         "alarms_per_step": sum(e["alarms"] for e in episodes) / max(steps, 1),
         "false_stops": sum(e["false_stops"] for e in episodes),
         "false_stop_rate": sum(e["false_stops"] for e in episodes) / max(steps, 1),
+        "needless_stop_rate": sum(e["needless_stops"] for e in episodes) / max(steps, 1),
         "failures": sum(e["failures"] for e in episodes),
         "distance_m": float(np.mean([e["distance"] for e in episodes])) if episodes else 0.0,
         "success_rate": float(np.mean([e["success"] for e in episodes])) if episodes else 0.0,
@@ -325,26 +308,30 @@ def _fmt(x: Any, spec: str = ".2f") -> str:
     return "-" if x is None else format(x, spec)
 
 
-def results_markdown(results: list[dict[str, Any]], threshold: dict[str, float]) -> str:
+def results_markdown(results: list[dict[str, Any]], threshold: dict[str, float],
+                     split: str = "test") -> str:
     """Markdown tables (one per scenario) of ``results`` (cell summaries with their names)."""
+    depth = ""
+    if np.isfinite(threshold["threshold"]):
+        depth = f"; depth threshold {threshold['threshold']:.2f} m" + (
+            f" (validation accuracy {threshold['accuracy']:.3f})" if "accuracy" in threshold
+            else "")
     lines = ["# Closed-loop shield evaluation", "",
-             f"Held-out buildings {held_out_buildings()}; depth threshold "
-             f"{threshold['threshold']:.2f} m"
-             + (f" (validation accuracy {threshold['accuracy']:.3f})" if "accuracy" in threshold
-                else "") + ".", ""]
+             f"{split.capitalize()} buildings {held_out_buildings(split)}{depth}.", ""]
     for scenario in dict.fromkeys(r["scenario"] for r in results):
         lines += [f"## {scenario}", "",
                   "| driver | shield | episodes | collisions | falls | avoided | false stops "
-                  "/ step | interventions / step | lead time s (n, misses) | distance m | "
-                  "success | time to goal s |",
-                  "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+                  "/ step | needless stops / step | interventions / step | lead time s (n, misses) "
+                  "| distance m | success | time to goal s |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in (r for r in results if r["scenario"] == scenario):
             lead = (f"{_fmt(r['lead_time_s'])} ({r['lead_times']}, {r['lead_misses']})"
                     if r["shield"] != "none" else "-")
             lines.append(
                 f"| {r['driver']} | {r['shield']} | {r['episodes']} | {r['collisions']} | "
                 f"{r['falls']} | {_fmt(r['avoided'], '.0%')} | {r['false_stop_rate']:.3f} | "
-                f"{r['interventions_per_step']:.3f} | {lead} | {r['distance_m']:.1f} | "
+                f"{r['needless_stop_rate']:.3f} | {r['interventions_per_step']:.3f} | {lead} | "
+                f"{r['distance_m']:.1f} | "
                 f"{r['success_rate']:.0%} | {_fmt(r['time_to_goal_s'], '.1f')} |")
         lines.append("")
     return "\n".join(lines)
@@ -426,7 +413,7 @@ def run_eval(cfg: EvalConfig, workers: int = 1) -> dict[str, Any]:
                                   "results": results})
     md_path = os.path.join(cfg.out, "results.md")
     with open(md_path + ".tmp", "w") as f:
-        f.write(results_markdown(results, threshold))
+        f.write(results_markdown(results, threshold, cfg.split))
     os.replace(md_path + ".tmp", md_path)
     plot = plot_results(results, os.path.join(cfg.out, "eval_shield.png"))
     return {"results": results, "depth_threshold": threshold, "markdown": md_path,
