@@ -171,14 +171,13 @@ class PersistentReckless:
         self._turn_left, self._omega = 0, 0.0
 
     def __call__(self, env) -> np.ndarray:
-        pose = np.array(env.unwrapped.robot.pose())
-        self._poses = (self._poses + [pose])[-3:]
         if self._turn_left > 0:
             self._turn_left -= 1
+            self._poses = []  # after the turn, charge for two periods before turning again
             return np.array([0.0, self._omega], np.float32)
+        self._poses = (self._poses + [np.array(env.unwrapped.robot.pose())])[-3:]
         if len(self._poses) == 3 and np.ptp(np.array(self._poses)[:, :2], axis=0).max() < 0.02:
-            self._turn_left = int(self.rng.integers(3, 10))
+            self._turn_left = int(self.rng.integers(2, 9))
             self._omega = float(self.rng.choice([-1.0, 1.0]))
-            self._poses = []
             return np.array([0.0, self._omega], np.float32)
         return self.driver(env)

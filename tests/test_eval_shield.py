@@ -61,6 +61,25 @@ def test_persistent_reckless_matches_reckless_until_held():
     env.close()
 
 
+def test_persistent_reckless_charges_again_after_each_turn():
+    class Held:  # a robot a shield keeps still: the pose never changes
+        unwrapped = robot = None
+
+        def pose(self):
+            return (1.0, 2.0, 0.3)
+
+    env = Held()
+    env.unwrapped, env.robot = env, env
+    driver = PersistentReckless(0)
+    driver.driver = lambda _: np.array([0.5, 0.0], np.float32)
+    charging = "".join("c" if driver(env)[0] > 0 else "t" for _ in range(60))
+    runs = [r for r in charging.split("t") if r]
+    assert charging.startswith("cct") and len(runs) >= 4
+    assert all(r == "cc" for r in runs)  # held for two periods, then the next turn
+    turns = [len(r) for r in charging.split("c") if r]
+    assert all(3 <= n <= 9 for n in turns[:-1])  # 1 to 3 s
+
+
 def test_tiny_grid_writes_tables_and_resumes(tmp_path, monkeypatch):
     import vunet_gym.eval_shield as ev
 
