@@ -48,7 +48,7 @@ def _train_rl(args: argparse.Namespace) -> None:
     from vunet_gym.train_rl import RLConfig, train_rl
 
     cfg = RLConfig(shield=args.shield, steps=args.steps, out=args.out, seed=args.seed,
-                   scenario=args.scenario, mode=args.mode,
+                   scenario=args.scenario, mode=args.mode, p_min=args.p_min,
                    intervention_penalty=args.intervention_penalty,
                    eval_episodes=args.eval_episodes)
     s = train_rl(cfg)
@@ -124,6 +124,8 @@ def add_shield_commands(sub: argparse._SubParsersAction) -> None:
                     help="environment (default: Static)")
     rl.add_argument("--mode", choices=("multipath", "early_warning"), default="multipath",
                     help="shield mode (default: multipath)")
+    rl.add_argument("--p-min", type=float, default=0.5, help="the shield's traversable-"
+                    "probability threshold (default: the paper's 0.5)")
     rl.add_argument("--intervention-penalty", type=float, default=0.0,
                     help="reward subtracted per intervened step (default: 0)")
     rl.add_argument("--eval-episodes", type=int, default=10,
