@@ -17,7 +17,7 @@ import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, Literal, NamedTuple, Self
+from typing import Any, Generic, Literal, NamedTuple, Self, TypeVar
 
 import numpy as np
 import safetensors.torch
@@ -168,16 +168,24 @@ class _Runner:
         return x.to(self.device).contiguous(memory_format=torch.channels_last)
 
 
-class _Pretrained:
+M = TypeVar("M", bound=nn.Module)
+
+
+class _Pretrained(Generic[M]):
     """What VUNet and GONet share: the float32 source model, safetensors + card I/O."""
 
     _name: str  # weights stem and TRAIN_COMMANDS key
 
-    def __init__(self, model: nn.Module, device: str | torch.device, precision: Precision):
+    def __init__(self, model: M, device: str | torch.device, precision: Precision):
         self._runner = _Runner(model, device, precision)
 
+    @property
+    def model(self) -> M:
+        """The float32 source model (what ``save_pretrained`` writes)."""
+        return self._runner.module
+
     @classmethod
-    def _build(cls, config: dict[str, Any]) -> nn.Module:
+    def _build(cls, config: dict[str, Any]) -> M:
         """The untrained model of a card's ``config``."""
         raise NotImplementedError
 
@@ -206,7 +214,7 @@ class _Pretrained:
         save_weights(self.model, path, {**card, "config": self._config()})
 
 
-class VUNet(_Pretrained):
+class VUNet(_Pretrained[VUNetModel]):
     """Predict the images the robot would see after candidate velocity commands.
 
     Args:
@@ -234,11 +242,6 @@ class VUNet(_Pretrained):
             model = VUNetModel(SNet(width, image_size), DNet(width, image_size))
         self.image_size = model.snet.config["image_size"]
         super().__init__(model, device, precision)
-
-    @property
-    def model(self) -> VUNetModel:
-        """The float32 source model (what ``save_pretrained`` writes)."""
-        return self._runner.module
 
     @classmethod
     def _build(cls, config: dict[str, Any]) -> VUNetModel:
@@ -295,7 +298,7 @@ class VUNet(_Pretrained):
         return out.numpy() if c.numpy else out
 
 
-class GONet(_Pretrained):
+class GONet(_Pretrained[GONetModel]):
     """Traversability probability of images (1 = traversable), the GONet of the paper.
 
     Args:
@@ -321,11 +324,6 @@ class GONet(_Pretrained):
         self.image_size = model.config["image_size"]
         self.temporal = model.temporal
         super().__init__(model, device, precision)
-
-    @property
-    def model(self) -> GONetModel:
-        """The float32 source model (what ``save_pretrained`` writes)."""
-        return self._runner.module
 
     @classmethod
     def _build(cls, config: dict[str, Any]) -> GONetModel:

@@ -25,7 +25,7 @@ import numpy as np
 import torch
 
 from vunet_gym.api import GONet, VUNet
-from vunet_gym.datagen import building_splits
+from vunet_gym.datagen import split_buildings
 from vunet_gym.models.gonet import GONetModel
 from vunet_gym.models.images import to_model
 from vunet_gym.models.inference import bf16_supported
@@ -49,7 +49,7 @@ def _frames(count: int, seed: int) -> tuple[list[dict[str, np.ndarray]], list[np
     from vunet_gym.envs.drivers import Driver
     from vunet_gym.envs.world_env import CrossingEnv
 
-    test = sorted(b for b, split in building_splits(0, 40).items() if split == "test")
+    test = split_buildings("test")
     env = CrossingEnv(buildings=test[:1])
     driver = Driver("careful", seed=seed)
     obs_list, actions = [], []

@@ -73,6 +73,14 @@ def building_splits(seed: int, buildings: int) -> dict[int, str]:
     return split
 
 
+def split_buildings(split: str, seed: int = 0, buildings: int = 40) -> list[int]:
+    """The sorted building seeds of ``split`` ("train", "val" or "test") in the pool of
+    :func:`building_splits` (default: the default data sets' seed 0 and 40 buildings)."""
+    if split not in SPLITS:
+        raise ValueError(f"split must be one of {SPLITS}, got {split!r}")
+    return sorted(b for b, s in building_splits(seed, buildings).items() if s == split)
+
+
 def _episode_seed(cfg: GenConfig, index: int) -> int:
     text = f"{cfg.seed}-{cfg.kind}-{index}".encode()
     return int.from_bytes(hashlib.sha256(text).digest()[:4], "little")

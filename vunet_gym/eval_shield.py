@@ -39,7 +39,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from vunet_gym.datagen import building_splits
+from vunet_gym.datagen import split_buildings
 
 SCENARIOS = {"Static": "vunet_gym/Static-v0", "Pedestrians": "vunet_gym/Pedestrians-v0",
              "Crossing": "vunet_gym/Crossing-v0"}
@@ -91,10 +91,10 @@ def write_json_atomic(path: str, obj: Any) -> None:
 
 def held_out_buildings(split: str = "test") -> list[int]:
     """The ``split`` ("test" or "val") buildings of the default data sets
-    (``building_splits(0, 40)``); "val" is for choosing shield parameters."""
+    (``datagen.split_buildings``); "val" is for choosing shield parameters."""
     if split not in ("val", "test"):
         raise ValueError(f"split must be 'val' or 'test', got {split!r}")
-    return sorted(b for b, s in building_splits(0, 40).items() if s == split)
+    return split_buildings(split)
 
 
 def make_env(scenario: str, shield: str, max_steps: int, buildings: list[int],
@@ -244,7 +244,7 @@ def fit_threshold(cfg: EvalConfig) -> dict[str, float]:
     if os.path.exists(path):
         with open(path) as f:
             return json.load(f)
-    val = sorted(b for b, s in building_splits(0, 40).items() if s == "val")
+    val = held_out_buildings("val")
     depths, labels = [], []
     for scenario in ("Static", "Crossing"):
         env = make_env(scenario, "none", 10**6, val, {}, depth=True)

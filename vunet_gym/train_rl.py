@@ -38,7 +38,7 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList, Every
 from stable_baselines3.common.vec_env import DummyVecEnv
 from tqdm import tqdm
 
-from vunet_gym.datagen import building_splits
+from vunet_gym.datagen import split_buildings
 from vunet_gym.eval_shield import SCENARIOS, write_json_atomic
 
 SCAN_BINS = 8
@@ -106,8 +106,7 @@ def make_rl_env(cfg: RLConfig, split: str = "train", seed_offset: int = 0) -> gy
     ``cfg.buildings`` or else the ``split`` buildings of the default data sets."""
     from vunet_gym.shields import make_shield
 
-    buildings = list(cfg.buildings) if cfg.buildings else sorted(
-        b for b, s in building_splits(0, 40).items() if s == split)
+    buildings = list(cfg.buildings) if cfg.buildings else split_buildings(split)
     env = gym.make(SCENARIOS[cfg.scenario], buildings=buildings, depth=True,
                    goal_distance=tuple(cfg.goal_distance),
                    max_episode_steps=cfg.max_episode_steps)
