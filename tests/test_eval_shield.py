@@ -103,3 +103,14 @@ def test_tiny_grid_writes_tables_and_resumes(tmp_path, monkeypatch):
         run_eval(EvalConfig(**{**cfg.__dict__, "max_steps": 16}))
     fewer = run_eval(EvalConfig(**{**cfg.__dict__, "episodes": 1}))["results"]
     assert all(r["episodes"] == 1 for r in fewer)
+
+
+def test_vunet_cells_are_keyed_by_the_shipped_weights(monkeypatch):
+    import vunet_gym.eval_shield as ev
+
+    cfg = EvalConfig()
+    shipped = cfg.cell_key("vunet", float("nan"))
+    assert shipped["weights"] == ev.shipped_weights_digest()
+    assert "weights" not in cfg.cell_key("depth", 0.6)
+    monkeypatch.setattr(ev, "shipped_weights_digest", lambda: "retrained")
+    assert cfg.cell_key("vunet", float("nan")) != shipped  # so old cells raise "made with"

@@ -10,6 +10,7 @@ metrics, git commit). The package ships them in ``vunet_gym/weights/``.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import tempfile
@@ -51,6 +52,15 @@ ArrayLike = np.ndarray | torch.Tensor
 
 def _default_weights(name: str) -> Path:
     return WEIGHTS_DIR / f"{name}.safetensors"
+
+
+def shipped_weights_digest(names: tuple[str, ...] = ("vunet", "gonet")) -> str:
+    """First 12 hex digits of the SHA-256 of the shipped ``names`` weight files, in order: tells
+    results made with different weights apart. Raises FileNotFoundError if one is missing."""
+    digest = hashlib.sha256()
+    for name in names:
+        digest.update(_default_weights(name).read_bytes())
+    return digest.hexdigest()[:12]
 
 
 def _card_path(weights: Path) -> Path:

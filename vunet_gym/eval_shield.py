@@ -39,6 +39,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
+from vunet_gym.api import shipped_weights_digest
 from vunet_gym.datagen import split_buildings
 
 SCENARIOS = {"Static": "vunet_gym/Static-v0", "Pedestrians": "vunet_gym/Pedestrians-v0",
@@ -72,6 +73,8 @@ class EvalConfig:
             key |= {"mode": self.mode, **self.extra}
         if shield == "depth":
             key["threshold"] = depth_threshold
+        if shield == "vunet":
+            key["weights"] = shipped_weights_digest()
         return key
 
 
