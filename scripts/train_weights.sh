@@ -13,7 +13,7 @@ export OMP_NUM_THREADS=1
   for m in dnet-unet+s dnet-ed+s; do vunet-gym train "$m" $common --epochs 2; done
 ) > runs/lane_a.log 2>&1 &
 (
-  vunet-gym train gonet $common --epochs 3
+  vunet-gym train gonet --data "$data" --lr 1e-3 --width 16 --epochs 12
   for m in ed ed+gan unet unet+gan unet+s; do vunet-gym train "$m" $common --epochs 5; done
 ) > runs/lane_b.log 2>&1 &
 wait

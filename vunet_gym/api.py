@@ -38,6 +38,9 @@ GONet on the 20 predictions, 128 px) measured 65-100 ms median on the 2 shared C
 bfloat16 weights, folded BatchNorm and channels_last, against 190-240 ms for float32 eager
 (width 16: 110-120 vs 500-700 ms). At width 4 it still takes about 60 ms: the full-resolution
 work per image (first and last layers, sampling, activations) dominates, not the width."""
+GONET_WIDTH = 16
+"""GONet's default width. GONet is cheap beside the rollout (+5 ms per multi-path decision at 16
+against 8), and at 16 its classifier's validation MSE was 0.179 against 0.216 at 8."""
 PAPER_WIDTH = 64
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
 TRAIN_COMMANDS = {
@@ -323,7 +326,7 @@ class GONet(_Pretrained[GONetModel]):
         self,
         model: GONetModel | None = None,
         *,
-        width: int = DEFAULT_WIDTH,
+        width: int = GONET_WIDTH,
         image_size: int = 128,
         temporal: bool = False,
         device: str | torch.device = "cpu",

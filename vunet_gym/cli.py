@@ -146,8 +146,8 @@ def build_parser() -> argparse.ArgumentParser:
                        "RUNS/NAME (default: runs)")
     train.add_argument("--weights-dir", default=WEIGHTS_DIR, type=str,
                        help="where the weights are saved (default: the package's weights/)")
-    train.add_argument("--width", type=int, default=8, help="first-layer channels (default: 8; "
-                       "the paper: 64)")
+    train.add_argument("--width", type=int, default=None, help="first-layer channels "
+                       "(default: 16 for gonet, 8 for the others; the paper: 64)")
     train.add_argument("--epochs", type=int, default=10, help="epochs (default: 10)")
     train.add_argument("--batch-size", type=int, default=80, help="examples per step "
                        "(default: 80, the paper's)")

@@ -28,7 +28,7 @@ import numpy as np
 import torch
 from torch.utils.data import Subset
 
-from vunet_gym.api import WEIGHTS_DIR, GONet, VUNet
+from vunet_gym.api import DEFAULT_WIDTH, GONET_WIDTH, WEIGHTS_DIR, GONet, VUNet
 from vunet_gym.datasets import WindowDataset
 from vunet_gym.models import SNET_VARIANTS, GONetModel, VUNetModel, build_dnet_variant
 from vunet_gym.training import (
@@ -94,13 +94,16 @@ def _balanced(data: WindowDataset, seed: int) -> Subset:
 
 
 def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path = WEIGHTS_DIR,
-                width: int = 8, epochs: int = 10, batch_size: int = 80,
+                width: int | None = None, epochs: int = 10, batch_size: int = 80,
                 max_steps_per_epoch: int | None = None, lr: float = 1e-4, bf16: bool = True,
                 seed: int = 0,
                 progress: bool = True) -> dict[str, Any]:
-    """Train ``name`` (see the module docstring), save its weights and card; returns the card."""
+    """Train ``name`` (see the module docstring), save its weights and card; returns the card.
+    ``width`` None: ``GONET_WIDTH`` for gonet, ``DEFAULT_WIDTH`` for the others."""
     if name not in NAMES:
         raise ValueError(f"unknown model {name!r}; expected one of {NAMES}")
+    if width is None:
+        width = GONET_WIDTH if name == "gonet" else DEFAULT_WIDTH
     torch.manual_seed(seed)
     out_dir = Path(runs) / name
     common = dict(out_dir=out_dir, epochs=epochs, batch_size=batch_size, lr=lr, seed=seed,
