@@ -8,7 +8,7 @@ common="--data $data --lr 1e-3 --width 8"
 export OMP_NUM_THREADS=1
 (
   vunet-gym train snet $common --epochs 10
-  vunet-gym train dnet $common --epochs 8
+  vunet-gym train dnet $common --epochs 12
   vunet-gym train dnet-ed+s+m $common --epochs 3
   for m in dnet-unet+s dnet-ed+s; do vunet-gym train "$m" $common --epochs 2; done
 ) > runs/lane_a.log 2>&1 &
