@@ -23,12 +23,10 @@ def _csv(valid: tuple[str, ...]):
 def _eval_shield(args: argparse.Namespace) -> None:
     from vunet_gym.eval_shield import EvalConfig, run_eval
 
-    extra = {"p_min": args.p_min} if args.p_min is not None else {}
     cfg = EvalConfig(out=args.out, scenarios=args.scenarios, drivers=args.drivers,
                      shields=args.shields, episodes=args.episodes, max_steps=args.max_steps,
-                     seed=args.seed, split=args.split, mode=args.mode,
-                     depth_threshold=args.depth_threshold, fit_frames=args.fit_frames,
-                     extra=extra)
+                     seed=args.seed, split=args.split, mode=args.mode, p_min=args.p_min,
+                     depth_threshold=args.depth_threshold, fit_frames=args.fit_frames)
     report = run_eval(cfg, workers=args.workers)
     print(f"depth threshold {report['depth_threshold']['threshold']:.2f} m")
     for r in report["results"]:
@@ -97,7 +95,7 @@ def add_shield_commands(sub: argparse._SubParsersAction) -> None:
                     "shield parameters (default: test)")
     ev.add_argument("--mode", choices=("multipath", "early_warning"), default="multipath",
                     help="shield mode (default: multipath)")
-    ev.add_argument("--p-min", type=float, default=None, help="traversable-probability "
+    ev.add_argument("--p-min", type=float, default=0.5, help="traversable-probability "
                     "threshold (default: the paper's 0.5)")
     ev.add_argument("--depth-threshold", type=float, default=None,
                     help="depth shield corridor length in metres (default: fit on validation "

@@ -62,15 +62,16 @@ class EvalConfig:
     seed: int = 0
     split: str = "test"  # the buildings driven: "test" (held out) or "val" (for tuning)
     mode: str = "multipath"
+    p_min: float = 0.5  # the shields' traversable-probability threshold (the paper's)
     depth_threshold: float | None = None  # metres; None = fit on validation buildings
     fit_frames: int = 600
-    extra: dict[str, Any] = field(default_factory=dict)  # more Shield kwargs (p_min, ...)
+    extra: dict[str, Any] = field(default_factory=dict)  # more Shield kwargs (horizon, ...)
 
     def cell_key(self, shield: str, depth_threshold: float) -> dict[str, Any]:
         """What a cell's episodes depend on (more ``episodes`` extend a cell)."""
         key = {"max_steps": self.max_steps, "seed": self.seed, "split": self.split}
         if shield != "none":
-            key |= {"mode": self.mode, **self.extra}
+            key |= {"mode": self.mode, "p_min": self.p_min, **self.extra}
         if shield == "depth":
             key["threshold"] = depth_threshold
         if shield == "vunet":
@@ -207,7 +208,8 @@ def run_cell(cfg: EvalConfig, scenario: str, driver: str, shield: str,
     if progress is not None:
         progress.update(min(len(episodes), cfg.episodes))
     if len(episodes) < cfg.episodes:
-        kwargs = {"mode": cfg.mode, **cfg.extra} if shield != "none" else {}
+        kwargs = ({"mode": cfg.mode, "p_min": cfg.p_min, **cfg.extra} if shield != "none"
+                  else {})
         if shield == "depth":
             kwargs["threshold"] = depth_threshold
         env = make_env(scenario, shield, cfg.max_steps, held_out_buildings(cfg.split), kwargs)
