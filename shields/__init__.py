@@ -1,6 +1,7 @@
 """Safety shields that wrap a Gymnasium environment.
 
-- :class:`VUNetShield`: VUNet-predicted views scored by GONet (the paper's system);
+- :class:`VUNetShield`: VUNet-predicted views scored by GONet (the paper's system; "vunet-t":
+  scored by the shipped GONet-t);
 - :class:`DepthShield`: the Kinect-style depth threshold (the paper's baseline);
 - :class:`OracleShield`: privileged ground-truth look-ahead (an upper bound).
 
@@ -14,9 +15,15 @@ from vunet_gym.shields.base import MODES, Shield
 from vunet_gym.shields.decision import multipath_twists, path_names, riskiest_twist
 from vunet_gym.shields.depth_shield import DepthShield, fit_depth_threshold
 from vunet_gym.shields.oracle_shield import OracleShield
-from vunet_gym.shields.vunet_shield import FuturePredictor, TraversabilityEstimator, VUNetShield
+from vunet_gym.shields.vunet_shield import (
+    FuturePredictor,
+    TraversabilityEstimator,
+    VUNetShield,
+    vunet_t_shield,
+)
 
-SHIELDS = {"vunet": VUNetShield, "depth": DepthShield, "oracle": OracleShield}
+SHIELDS = {"vunet": VUNetShield, "vunet-t": vunet_t_shield, "depth": DepthShield,
+           "oracle": OracleShield}
 
 
 def make_shield(name: str, env: gym.Env, **kwargs: Any) -> gym.Env:
@@ -42,4 +49,5 @@ __all__ = [
     "multipath_twists",
     "path_names",
     "riskiest_twist",
+    "vunet_t_shield",
 ]

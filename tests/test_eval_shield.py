@@ -112,5 +112,7 @@ def test_vunet_cells_are_keyed_by_the_shipped_weights(monkeypatch):
     shipped = cfg.cell_key("vunet", float("nan"))
     assert shipped["weights"] == ev.shipped_weights_digest()
     assert "weights" not in cfg.cell_key("depth", 0.6)
-    monkeypatch.setattr(ev, "shipped_weights_digest", lambda: "retrained")
+    monkeypatch.setattr(ev, "shipped_weights_digest", lambda names: "+".join(names))
     assert cfg.cell_key("vunet", float("nan")) != shipped  # so old cells raise "made with"
+    assert cfg.cell_key("vunet", float("nan"))["weights"] == "vunet+gonet"
+    assert cfg.cell_key("vunet-t", float("nan"))["weights"] == "vunet+gonet-t"

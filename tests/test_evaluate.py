@@ -29,6 +29,8 @@ def tiny_world(tmp_path_factory):
         model = VUNetModel(snet, build_dnet_variant(variant, width=4))
         VUNet(model).save_pretrained(weights_file(name, weights), {"test": True})
     GONet(GONetModel(4, 128)).save_pretrained(weights / "gonet.safetensors", {"test": True})
+    GONet(GONetModel(4, 128, temporal=True)).save_pretrained(weights / "gonet-t.safetensors",
+                                                             {"test": True})
     return data, weights
 
 
@@ -42,7 +44,10 @@ def test_evaluate_writes_every_table_and_figure(tiny_world, tmp_path):
     assert 0 <= vunet["acc_gs2+gs3"] <= 1
     assert "threshold_m" in results["table2"]["(a) Kinect"]
     assert set(results["future"]["gs2+gs3"]) == {1, 2, 3, 4}
+    assert set(results["gonet_t_real"]) == set(results["gonet_real"]) >= {"gs2+gs3"}
+    assert 0 <= results["gonet_t_real"]["gs2+gs3"] <= 1
     for name in ("tables.md", "tables.json", "fig5_static.png", "fig5_dynamic.png"):
         assert os.path.getsize(tmp_path / name) > 0
     assert json.load(open(tmp_path / "tables.json"))["table1"] == results["table1"]
-    assert "(m) ED+S + U-net+S+M (VUNet)" in (tmp_path / "tables.md").read_text()
+    md = (tmp_path / "tables.md").read_text()
+    assert "(m) ED+S + U-net+S+M (VUNet)" in md and "GONet-t on the actual frames" in md

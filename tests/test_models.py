@@ -328,6 +328,29 @@ def test_gonet_traversability_formats_and_errors():
     assert probs.shape == (6,) and state[0].shape == (1, 30)
 
 
+def test_gonet_sequences_run_independent_lstms_from_a_shared_state():
+    temporal = GONet(width=4, image_size=32, temporal=True, precision="fp32")
+    u8 = np.random.default_rng(1).integers(0, 256, (3, 4, 32, 32, 3), dtype=np.uint8)
+    _, start = temporal.traversability(u8[0, :2], return_state=True)
+    p, state = temporal.sequences(u8, start)
+    assert p.shape == (3, 4) and state[0].shape == (3, 30)
+    for b in range(3):  # each row equals its own sequence run alone from the same state
+        alone, last = temporal.traversability(u8[b], start, return_state=True)
+        np.testing.assert_allclose(p[b], alone, atol=1e-5)
+        torch.testing.assert_close(state[1][b], last[1][0], atol=1e-5, rtol=0)
+    fresh, _ = temporal.sequences(u8)
+    assert not np.allclose(fresh, p, atol=1e-4)  # the state matters
+    core = GONet(width=4, image_size=32, precision="fp32")
+    p_core, none = core.sequences(to_model(u8.reshape(12, 32, 32, 3)).reshape(3, 4, 3, 32, 32))
+    assert none is None
+    np.testing.assert_allclose(p_core.ravel(), core.traversability(u8.reshape(12, 32, 32, 3)),
+                               atol=1e-6)
+    with pytest.raises(ValueError, match=r"\(B, T, H, W, 3\)"):
+        core.sequences(u8[0])
+    with pytest.raises(ValueError, match="only used by GONet-t"):
+        core.sequences(u8, start)
+
+
 def test_save_and_load_round_trip_is_bit_identical(tmp_path, vunet):
     path = tmp_path / "weights" / "vunet.safetensors"
     vunet.save_pretrained(path, {"data": "test", "steps": 0})
@@ -353,6 +376,8 @@ def test_missing_weights_name_the_file_and_the_command(tmp_path):
         VUNet.from_pretrained(tmp_path / "vunet.safetensors")
     with pytest.raises(FileNotFoundError, match=r"gonet\.safetensors.*vunet-gym train gonet"):
         GONet.from_pretrained(tmp_path / "gonet.safetensors")
+    with pytest.raises(FileNotFoundError, match=r"gonet-t\.safetensors.*train gonet-t`"):
+        GONet.from_pretrained(tmp_path / "gonet-t.safetensors")
 
 
 def test_decision_latency_reports_milliseconds(vunet):

@@ -158,6 +158,44 @@ def test_turning_on_the_spot_is_not_steered_into_a_safe_path():
     shield.close()
 
 
+class StubGONetT(StubGONet):
+    """GONet-t stub: its LSTM "state" counts the real frames it has seen; it records the state
+    each call starts from, for real frames and for predictions."""
+
+    temporal = True
+
+    def __init__(self, future) -> None:
+        super().__init__(future)
+        self.real_from, self.predicted_from = [], []
+
+    def sequences(self, images, state=None):
+        count = 0 if state is None else state
+        if images.shape[:2] == (1, 1) and images[0, 0, 0, 0, 0] != MARK:
+            self.real_from.append(state)
+            return np.full((1, 1), self.now), count + 1
+        self.predicted_from.append(state)
+        p = self.traversability(images.reshape(-1, *images.shape[2:]))
+        return p.reshape(images.shape[:2]), None
+
+
+def test_gonet_t_state_follows_the_real_frames_once_per_step():
+    env = gym.make("vunet_gym/Static-v0", **FAST)
+    gonet = StubGONetT(lambda v, w, s: 0.2 if w > 0.9 else 0.8)
+    shield = VUNetShield(env, mode="multipath", vunet=StubVUNet(), gonet=gonet)
+    shield.reset(seed=0)
+    for _ in range(3):
+        shield.assess(np.array([0.3, 0.0], np.float32))  # assessing again reuses p(t)
+        info = step(shield, [0.3, 0.0])
+    assert gonet.real_from == [None, 1, 2]  # restored before, saved after each real frame
+    assert gonet.predicted_from == [1, 1, 2, 2, 3, 3]  # paths go on from after the current
+    np.testing.assert_allclose(info["probabilities"][:, 0], 0.9)
+    assert info["probabilities"][1, 1] == pytest.approx(0.2)  # LL (omega 1.0) scored as a path
+    shield.reset(seed=1)
+    step(shield, [0.3, 0.0])
+    assert gonet.real_from[-1] is None  # a new episode starts from a fresh state
+    shield.close()
+
+
 # ---------------------------------------------------------------------------- fail safe, info
 class Broken(StubVUNet):
     def predict(self, *args):

@@ -16,6 +16,7 @@ from vunet_gym.training import (
     SNetTrainConfig,
     train_dnet,
     train_gonet,
+    train_gonet_classifier,
     train_snet,
 )
 
@@ -150,3 +151,22 @@ def test_gonet_three_stages(tmp_path, temporal):
         p, _ = model.eval()(data[0]["images"])
     assert ((p > 0) & (p < 1)).all()
     assert all(p.requires_grad for p in model.parameters())
+
+
+def test_gonet_t_classifier_alone_leaves_the_shared_nets_untouched(tmp_path):
+    torch.manual_seed(0)
+    model = GONetModel(4, SIZE, temporal=True)
+    shared = {k: v.clone() for k, v in model.state_dict().items()
+              if not k.startswith("classifier.")}
+    before = [p.clone() for p in model.classifier.parameters()]
+    config = GONetTrainConfig(out_dir=tmp_path, epochs=2, batch_size=4, max_steps_per_epoch=3,
+                              classifier_lr=1e-3, progress=False)
+    result = train_gonet_classifier(model, PanningWindows(12, k=4), PanningWindows(4, k=4,
+                                                                                   seed=7),
+                                    config)
+    assert len(result.history) == 2 and result.steps == 6 and result.best_val is not None
+    assert (tmp_path / "gonet_classifier.ckpt.pt").is_file()
+    after = model.state_dict()
+    assert all(torch.equal(after[k], v) for k, v in shared.items())
+    assert any(not torch.equal(a, b) for a, b in zip(before, model.classifier.parameters(),
+                                                     strict=True))

@@ -46,6 +46,7 @@ WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
 TRAIN_COMMANDS = {
     "vunet": "vunet-gym train snet && vunet-gym train dnet",
     "gonet": "vunet-gym train gonet",
+    "gonet-t": "vunet-gym train gonet-t",
 }
 GONET_BATCH = 64  # images per GONet forward pass in traversability()
 
@@ -99,7 +100,8 @@ def load_card(path: Path, name: str) -> dict[str, Any]:
     for needed in (path, card_path):
         if not needed.is_file():
             raise FileNotFoundError(
-                f"{needed} not found: {name} weights are made by `{TRAIN_COMMANDS[name]}` "
+                f"{needed} not found: {name} weights are made by "
+                f"`{TRAIN_COMMANDS.get(path.stem, TRAIN_COMMANDS[name])}` "
                 f"(or pass the path of a .safetensors file saved by save_pretrained)"
             )
     return json.loads(card_path.read_text())
@@ -386,6 +388,41 @@ class GONet(_Pretrained[GONetModel]):
         probs, state = self.probabilities(x.tensor, state)
         out = probs.cpu().numpy()
         return (out, state) if return_state else out
+
+    def sequences(
+        self, images: ArrayLike, state: LSTMState | None = None
+    ) -> tuple[np.ndarray, LSTMState | None]:
+        """Probabilities along B independent sequences of T frames each.
+
+        Args:
+            images: uint8 (B, T, H, W, 3) or float (B, T, 3, H, W) in [-1, 1] (numpy or torch).
+            state: GONet-t only: the LSTM state (h, c), each (B, 30) or (1, 30) (shared by all
+                B sequences, e.g. the state after the current real frame for B predicted paths),
+                to start from; None = fresh.
+
+        Returns:
+            (B, T) float32 numpy probabilities and the state after each sequence's last frame
+            (each (B, 30); None for core GONet, which scores every frame on its own).
+        """
+        shape = tuple(images.shape) if isinstance(images, np.ndarray | torch.Tensor) else ()
+        if len(shape) != 5:
+            raise ValueError(f"images must be uint8 (B, T, H, W, 3) or float (B, T, 3, H, W); "
+                             f"got {type(images).__name__} of shape {shape}")
+        if state is not None and not self.temporal:
+            raise ValueError("state is only used by GONet-t (temporal=True)")
+        b, steps = shape[:2]
+        x = _images(images.reshape(b * steps, *shape[2:]), "images", self.image_size,
+                    batch=True).tensor.reshape(b, steps, 3, self.image_size, self.image_size)
+        if not self.temporal:
+            return self.probabilities(x.flatten(0, 1))[0].reshape(b, steps).cpu().numpy(), None
+        if state is not None:
+            state = tuple(s.expand(b, -1).contiguous() for s in state)
+        r, probs = self._runner, []
+        with r.running():
+            for t in range(steps):
+                p, state = r.fast(r.put(x[:, t]), state)
+                probs.append(p.float())
+        return torch.stack(probs, dim=1).cpu().numpy(), state
 
 
 def decision_latency(

@@ -140,14 +140,15 @@ def build_parser() -> argparse.ArgumentParser:
     train = sub.add_parser("train", help="train a model on the generated data and save its "
                            "safetensors weights + JSON card (resumable: rerun to continue)")
     train.add_argument("name", choices=NAMES, help="snet (ED+S), dnet (U-net+S+M, needs snet), "
-                       "gonet, or a baseline of Tables I/II")
+                       "gonet, gonet-t (GONet-t's LSTM classifier on the trained gonet), or a "
+                       "baseline of Tables I/II")
     train.add_argument("--data", default="data", help="data set folder (default: data)")
     train.add_argument("--runs", default="runs", help="checkpoints and TensorBoard logs go in "
                        "RUNS/NAME (default: runs)")
     train.add_argument("--weights-dir", default=WEIGHTS_DIR, type=str,
                        help="where the weights are saved (default: the package's weights/)")
     train.add_argument("--width", type=int, default=None, help="first-layer channels "
-                       "(default: 16 for gonet, 8 for the others; the paper: 64)")
+                       "(default: 16 for gonet, 8 for the others; the paper: 64; gonet-t: gonet's)")
     train.add_argument("--epochs", type=int, default=10, help="epochs (default: 10)")
     train.add_argument("--batch-size", type=int, default=80, help="examples per step "
                        "(default: 80, the paper's)")

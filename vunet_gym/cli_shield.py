@@ -67,9 +67,9 @@ def _teleop(args: argparse.Namespace) -> None:
 
 def add_shield_commands(sub: argparse._SubParsersAction) -> None:
     """Register the shield subcommands (eval-shield, train-rl, teleop) on ``sub``."""
-    from vunet_gym.eval_shield import DRIVERS, SCENARIOS, SHIELD_NAMES
+    from vunet_gym.eval_shield import DRIVERS, SCENARIOS, SHIELD_CHOICES, SHIELD_NAMES
 
-    shields = ("none", "vunet", "depth", "oracle")
+    shields = SHIELD_CHOICES
     ev = sub.add_parser(
         "eval-shield", help="closed-loop evaluation: scenario x driver x shield on held-out "
         "buildings (resumable: rerun the same command to finish it)",
@@ -82,9 +82,9 @@ def add_shield_commands(sub: argparse._SubParsersAction) -> None:
                     help="comma-separated (default: all: Static,Pedestrians,Crossing)")
     ev.add_argument("--drivers", type=_csv(DRIVERS), default=DRIVERS,
                     help="comma-separated (default: careful,reckless,noisy)")
-    ev.add_argument("--shields", type=_csv(SHIELD_NAMES), default=SHIELD_NAMES,
+    ev.add_argument("--shields", type=_csv(SHIELD_CHOICES), default=SHIELD_NAMES,
                     help="comma-separated (default: none,vunet,depth,oracle; vunet needs the "
-                    "shipped weights)")
+                    "shipped weights; vunet-t, VUNet scored by GONet-t, the gonet-t ones)")
     ev.add_argument("--episodes", type=int, default=20, help="episodes per cell (default: 20)")
     ev.add_argument("--max-steps", type=int, default=150,
                     help="control periods of 1/3 s per episode (default: 150 = 50 s)")

@@ -45,7 +45,8 @@ from vunet_gym.datagen import split_buildings
 SCENARIOS = {"Static": "vunet_gym/Static-v0", "Pedestrians": "vunet_gym/Pedestrians-v0",
              "Crossing": "vunet_gym/Crossing-v0"}
 DRIVERS = ("careful", "reckless", "noisy")
-SHIELD_NAMES = ("none", "vunet", "depth", "oracle")
+SHIELD_NAMES = ("none", "vunet", "depth", "oracle")  # the default grid
+SHIELD_CHOICES = (*SHIELD_NAMES, "vunet-t")  # vunet-t: scored by GONet-t (`train gonet-t`)
 DT = 1.0 / 3.0  # s, the control period
 
 
@@ -74,8 +75,8 @@ class EvalConfig:
             key |= {"mode": self.mode, "p_min": self.p_min, **self.extra}
         if shield == "depth":
             key["threshold"] = depth_threshold
-        if shield == "vunet":
-            key["weights"] = shipped_weights_digest()
+        if shield in ("vunet", "vunet-t"):
+            key["weights"] = shipped_weights_digest(("vunet", shield.replace("vunet", "gonet")))
         return key
 
 
@@ -386,7 +387,7 @@ def run_eval(cfg: EvalConfig, workers: int = 1) -> dict[str, Any]:
     """
     bad = [(name, v) for name, values, valid in
            (("scenario", cfg.scenarios, SCENARIOS), ("driver", cfg.drivers, DRIVERS),
-            ("shield", cfg.shields, SHIELD_NAMES)) for v in values if v not in valid]
+            ("shield", cfg.shields, SHIELD_CHOICES)) for v in values if v not in valid]
     if bad:
         raise ValueError(f"unknown {bad[0][0]} {bad[0][1]!r}")
     threshold = fit_threshold(cfg) if "depth" in cfg.shields else {"threshold": float("nan")}
@@ -412,7 +413,7 @@ def run_eval(cfg: EvalConfig, workers: int = 1) -> dict[str, Any]:
         results.append({"scenario": scenario, "driver": driver, "shield": shield,
                         **summarise(episodes, reference)})
     results.sort(key=lambda r: (list(SCENARIOS).index(r["scenario"]),
-                                DRIVERS.index(r["driver"]), SHIELD_NAMES.index(r["shield"])))
+                                DRIVERS.index(r["driver"]), SHIELD_CHOICES.index(r["shield"])))
     json_path = os.path.join(cfg.out, "results.json")
     write_json_atomic(json_path, {"config": asdict(cfg), "depth_threshold": threshold,
                                   "results": results})

@@ -12,6 +12,8 @@ folder (default: the shipped ones). Conventions:
   The crossing set (``ped``) has few untraversable frames, so its per-class count is what it has.
 - k steps ahead: the target predicted from frames t-k-1, t-k and the k commanded twists between.
 - Kinect: the depth threshold (fit on the validation split) applied to the current depth image.
+- GONet-t (when ``gonet-t.safetensors`` is in the weights folder): the same targets scored at
+  frame t after the LSTM ran over frames t-5 .. t from a fresh state.
 """
 
 from __future__ import annotations
@@ -101,6 +103,8 @@ class Models:
         self.dir = Path(weights_dir)
         self._cache: dict[str, VUNet] = {}
         self.gonet = GONet.from_pretrained(self.dir / "gonet.safetensors")
+        gonet_t = self.dir / "gonet-t.safetensors"
+        self.gonet_t = GONet.from_pretrained(gonet_t) if gonet_t.is_file() else None
 
     def _file(self, name: str) -> VUNet:
         if name not in self._cache:
@@ -150,7 +154,8 @@ def evaluate(root: str, out: str, weights_dir: Path = WEIGHTS_DIR, per_class: in
         if n > 0:
             picks, _ = balanced_targets(eps, n, min_t=5, seed=seed)
             trav[name] = {k: _targets(eps, picks, k) for k in (1, 2, 3, 4)}
-    results: dict = {"table1": {}, "table2": {}, "future": {}, "gonet_real": {}, "counts": {
+    results: dict = {"table1": {}, "table2": {}, "future": {}, "gonet_real": {},
+                     "gonet_t_real": {}, "counts": {
         "synthesis_frames": {k: len(v.labels) for k, v in synth.items()},
         "traversability_targets": {k: len(trav[k][1].labels) if k in trav else 0
                                    for k in trav_eps}}}
@@ -160,6 +165,9 @@ def evaluate(root: str, out: str, weights_dir: Path = WEIGHTS_DIR, per_class: in
         t = by_k[1]
         results["gonet_real"][name] = _accuracy(models.gonet.traversability(t.images[:, -1]),
                                                 t.labels)
+        if models.gonet_t is not None:  # frames t-5 .. t through the LSTM from a fresh state
+            p, _ = models.gonet_t.sequences(by_k[4].images)
+            results["gonet_t_real"][name] = _accuracy(p[:, -1], t.labels)
     kinect = _kinect(root, models, trav, seed)
     rows = [("(a) Kinect", None, None)] + TABLE2
     for label, snet, dnet in tqdm(rows, desc="Table II", disable=not progress):
@@ -264,8 +272,11 @@ def format_tables(results: dict) -> str:
         miss = ", ".join(f"{by_k[k]['missed_untraversable_p07']:.3f}" for k in sorted(by_k))
         lines.append(f"| {name} | " + " | ".join(acc) + f" | {miss} |")
     lines += ["", "GONet on the actual frames: " + ", ".join(
-        f"{k} {v:.3f}" for k, v in results["gonet_real"].items()),
-        "", "Counts: " + json.dumps(results["counts"])]
+        f"{k} {v:.3f}" for k, v in results["gonet_real"].items())]
+    if results.get("gonet_t_real"):
+        lines += ["", "GONet-t on the actual frames (frames t-5 .. t, fresh LSTM state): "
+                  + ", ".join(f"{k} {v:.3f}" for k, v in results["gonet_t_real"].items())]
+    lines += ["", "Counts: " + json.dumps(results["counts"])]
     kin = results["table2"].get("(a) Kinect", {})
     if "threshold_m" in kin:
         lines.append(f"Kinect threshold (fit on validation): {kin['threshold_m']:.2f} m")

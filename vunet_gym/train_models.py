@@ -14,10 +14,15 @@ weights folder, by default the package's ``vunet_gym/weights/``):
   traversable training frames; the classifier, at lr 1e-4, on a smaller balanced labelled set
   drawn from every ``LABELLED_STRIDE``-th training frame, with early stopping on a balanced
   draw of the validation frames).
+- ``gonet-t``: GONet-t, the LSTM classifier alone on the trained ``gonet``'s generator, inverse
+  generator and discriminator (the authors' GONet-t shares them), on windows of
+  ``GONET_T_WINDOW`` consecutive frames (every ``LABELLED_STRIDE``-th start, balanced on the
+  window's last frame), scored on every frame of each window from a fresh LSTM state.
 """
 
 from __future__ import annotations
 
+import hashlib
 import subprocess
 import time
 from dataclasses import asdict
@@ -38,6 +43,7 @@ from vunet_gym.training import (
     TrainResult,
     train_dnet,
     train_gonet,
+    train_gonet_classifier,
     train_snet,
 )
 
@@ -45,8 +51,9 @@ SNET_FAMILY = {"snet": "ed+s", "ed": "ed", "ed+gan": "ed+gan", "unet": "unet",
                "unet+gan": "unet+gan", "unet+s": "unet+s"}
 DNET_FAMILY = {"dnet": "unet+s+m", "dnet-ed+s+m": "ed+s+m", "dnet-unet+s": "unet+s",
                "dnet-ed+s": "ed+s"}
-NAMES = (*SNET_FAMILY, *DNET_FAMILY, "gonet")
+NAMES = (*SNET_FAMILY, *DNET_FAMILY, "gonet", "gonet-t")
 LABELLED_STRIDE = 2
+GONET_T_WINDOW = 6  # frames t-5 .. t: what evaluate's 4-steps-ahead targets hold
 
 
 def weights_file(name: str, weights_dir: Path = WEIGHTS_DIR) -> Path:
@@ -83,9 +90,10 @@ def _card(name: str, data: str, kinds: list[str], results: dict[str, TrainResult
 
 
 def _balanced(data: WindowDataset, seed: int) -> Subset:
-    """As many traversable as untraversable single-frame windows (the paper's hand-labelled
-    GONet set is balanced): all of the rarer class and a seeded draw of the other."""
-    labels = np.array([bool(data.episodes[e]["traversable"][t]) for e, t in data.index])
+    """As many windows whose last frame is traversable as untraversable (the paper's
+    hand-labelled GONet set is balanced): all of the rarer class and a seeded draw of the other."""
+    last = data.length - 1
+    labels = np.array([bool(data.episodes[e]["traversable"][t + last]) for e, t in data.index])
     pos, neg = np.flatnonzero(labels), np.flatnonzero(~labels)
     n = min(len(pos), len(neg))
     rng = np.random.default_rng(seed)
@@ -129,15 +137,35 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path = WE
         VUNet(VUNetModel(snet, dnet)).save_pretrained(path, card)
     else:
         kinds = ["gs2", "gs3"]
-        train, val = (WindowDataset(data, kinds, s, length=1) for s in ("train", "val"))
-        labelled = _balanced(WindowDataset(data, kinds, "train", length=1,
-                                           stride=LABELLED_STRIDE), seed)
-        model = GONetModel(width, 128)
+        length = GONET_T_WINDOW if name == "gonet-t" else 1
+        labelled, labelled_val = (_balanced(WindowDataset(data, kinds, s, length=length,
+                                                          stride=stride), seed)
+                                  for s, stride in (("train", LABELLED_STRIDE), ("val", 1)))
         # the classifier sees a smaller set: many more (early-stopped) epochs, at the paper's lr
-        # (at 1e-3 its sigmoid saturates at p = 1 on these unnormalised features)
-        config = GONetTrainConfig(**(common | {"epochs": 20 * epochs}), gan_epochs=epochs,
+        # (at 1e-3 its sigmoid saturates at p = 1 on these unnormalised features); about
+        # batch_size frames a step for GONet-t too
+        config = GONetTrainConfig(**(common | {"epochs": 20 * epochs,
+                                               "batch_size": max(1, batch_size // length)}),
+                                  gan_epochs=epochs,
                                   invg_epochs=epochs, classifier_lr=1e-4, patience=10)
-        results = train_gonet(model, train, val, labelled, _balanced(val, seed), config)
-        card = _card(name, data, kinds, results, config, len(train))
+        if name == "gonet-t":
+            base_file = weights_file("gonet", weights_dir)
+            base = GONet.from_pretrained(base_file).model
+            model = GONetModel(**(base.config | {"temporal": True}))
+            shared = {k: v for k, v in base.state_dict().items()
+                      if not k.startswith("classifier.")}
+            model.load_state_dict(shared, strict=False)
+            results = {"gonet_classifier": train_gonet_classifier(model, labelled, labelled_val,
+                                                                  config)}
+            train_items = len(labelled)
+        else:
+            train, val = (WindowDataset(data, kinds, s, length=1) for s in ("train", "val"))
+            model = GONetModel(width, 128)
+            results = train_gonet(model, train, val, labelled, labelled_val, config)
+            train_items = len(train)
+        card = _card(name, data, kinds, results, config, train_items)
+        if name == "gonet-t":
+            card["gonet_base"] = {"file": base_file.name, "sha256": hashlib.sha256(
+                base_file.read_bytes()).hexdigest()[:12]}
         GONet(model).save_pretrained(path, card)
     return {"weights": str(path), **card}

@@ -440,9 +440,8 @@ def train_gonet(
     2. Inverse generator, generator and discriminator frozen:
        (1 - lambda) |x - G(E(x))| + lambda |D_f(x) - D_f(G(E(x)))| on traversable frames
        (validation: the same on ``traversable_val``).
-    3. Classifier on all labelled frames of ``labelled`` (MSE of p against 1 = traversable, as
-       in the authors' evaluation), early stopping on ``labelled_val``'s MSE. GONet-t
-       (``model.temporal``) runs its LSTM over each window, from a fresh state.
+    3. Classifier on ``labelled``, early stopping on ``labelled_val``
+       (:func:`train_gonet_classifier`).
     """
     model.to(config.device)
     gen, invg, dis = model.gen, model.invg, model.dis
@@ -509,8 +508,21 @@ def train_gonet(
                    config.invg_epochs)
     results[stage.name] = _run(stage, traversable, config)
 
-    # 3. classifier
-    invg.requires_grad_(False)
+    results["gonet_classifier"] = train_gonet_classifier(model, labelled, labelled_val, config)
+    return results
+
+
+def train_gonet_classifier(
+    model: GONetModel, labelled: Dataset, labelled_val: Dataset, config: GONetTrainConfig
+) -> TrainResult:
+    """GONet's stage 3 alone: the classifier on the labelled windows of ``labelled`` with the
+    generator, inverse generator and discriminator frozen (MSE of p against 1 = traversable, as
+    in the authors' evaluation), early stopping on ``labelled_val``'s MSE. GONet-t
+    (``model.temporal``) runs its LSTM over each window from a fresh state and is scored on
+    every frame of it."""
+    model.to(config.device)
+    for frozen in (model.gen, model.invg, model.dis):  # eval: BatchNorm keeps its statistics
+        frozen.requires_grad_(False).eval()
     opt_c = torch.optim.Adam(model.classifier.parameters(), lr=config.classifier_lr or config.lr)
 
     def squared_errors(batch: Batch, g: torch.Generator | None) -> torch.Tensor:
@@ -540,6 +552,6 @@ def train_gonet(
 
     stage = _Stage("gonet_classifier", {"classifier": model.classifier}, {"classifier": opt_c},
                    classifier_step, classifier_val, config.epochs, config.patience)
-    results[stage.name] = _run(stage, labelled, config)
+    result = _run(stage, labelled, config)
     model.requires_grad_(True)
-    return results
+    return result
