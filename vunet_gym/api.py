@@ -58,13 +58,18 @@ def _default_weights(name: str) -> Path:
     return WEIGHTS_DIR / f"{name}.safetensors"
 
 
-def shipped_weights_digest(names: tuple[str, ...] = ("vunet", "gonet")) -> str:
-    """First 12 hex digits of the SHA-256 of the shipped ``names`` weight files, in order: tells
-    results made with different weights apart. Raises FileNotFoundError if one is missing."""
+def weights_digest(*paths: Path) -> str:
+    """First 12 hex digits of the SHA-256 of the weight files ``paths``, in order: tells results
+    made with different weights apart. Raises FileNotFoundError if one is missing."""
     digest = hashlib.sha256()
-    for name in names:
-        digest.update(_default_weights(name).read_bytes())
+    for path in paths:
+        digest.update(Path(path).read_bytes())
     return digest.hexdigest()[:12]
+
+
+def shipped_weights_digest(names: tuple[str, ...] = ("vunet", "gonet")) -> str:
+    """:func:`weights_digest` of the shipped ``names`` weight files."""
+    return weights_digest(*(_default_weights(name) for name in names))
 
 
 def _card_path(weights: Path) -> Path:
@@ -357,11 +362,18 @@ class GONet(_Pretrained[GONetModel]):
             if not self.temporal:
                 return torch.cat([r.fast(r.put(chunk))[0].float()
                                   for chunk in images.split(GONET_BATCH)]), None
-            probs = []
-            for frame in images.split(1):
-                p, state = r.fast(r.put(frame), state)
-                probs.append(p.float())
-            return torch.cat(probs), state
+            probs, state = self._run_lstm(images[None], state)
+            return probs[0], state
+
+    def _run_lstm(self, x: torch.Tensor, state: LSTMState | None
+                  ) -> tuple[torch.Tensor, LSTMState]:
+        """GONet-t over B sequences x (B, T, 3, S, S) from ``state`` (None = fresh; call inside
+        ``self._runner.running()``) -> ((B, T) probabilities on the device, the last state)."""
+        r, probs = self._runner, []
+        for t in range(x.shape[1]):
+            p, state = r.fast(r.put(x[:, t]), state)
+            probs.append(p.float())
+        return torch.stack(probs, dim=1), state
 
     def traversability(
         self,
@@ -417,12 +429,9 @@ class GONet(_Pretrained[GONetModel]):
             return self.probabilities(x.flatten(0, 1))[0].reshape(b, steps).cpu().numpy(), None
         if state is not None:
             state = tuple(s.expand(b, -1).contiguous() for s in state)
-        r, probs = self._runner, []
-        with r.running():
-            for t in range(steps):
-                p, state = r.fast(r.put(x[:, t]), state)
-                probs.append(p.float())
-        return torch.stack(probs, dim=1).cpu().numpy(), state
+        with self._runner.running():
+            probs, state = self._run_lstm(x, state)
+        return probs.cpu().numpy(), state
 
 
 def decision_latency(

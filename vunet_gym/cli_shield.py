@@ -69,7 +69,6 @@ def add_shield_commands(sub: argparse._SubParsersAction) -> None:
     """Register the shield subcommands (eval-shield, train-rl, teleop) on ``sub``."""
     from vunet_gym.eval_shield import DRIVERS, SCENARIOS, SHIELD_CHOICES, SHIELD_NAMES
 
-    shields = SHIELD_CHOICES
     ev = sub.add_parser(
         "eval-shield", help="closed-loop evaluation: scenario x driver x shield on held-out "
         "buildings (resumable: rerun the same command to finish it)",
@@ -111,7 +110,7 @@ def add_shield_commands(sub: argparse._SubParsersAction) -> None:
         description="Stable-Baselines3 PPO; the policy sees goal distance/bearing, the measured "
         "twist and a coarse depth range scan; the shield sees the camera. Logs cumulative cost "
         "(collisions + falls), return and success, and compares every run under OUT.")
-    rl.add_argument("--shield", choices=shields, default="none",
+    rl.add_argument("--shield", choices=SHIELD_CHOICES, default="none",
                     help="shield in the loop (default: none)")
     rl.add_argument("--steps", type=int, default=8000,
                     help="environment steps of 1/3 s, rounded up to whole PPO rollouts of 512 "
@@ -136,7 +135,7 @@ def add_shield_commands(sub: argparse._SubParsersAction) -> None:
         "turn at 0.8 rad/s; space stops, r resets, q or Esc quits.")
     tp.add_argument("--scenario", choices=tuple(SCENARIOS), default="Crossing",
                     help="environment (default: Crossing)")
-    tp.add_argument("--shield", choices=shields, default="vunet", help="(default: vunet)")
+    tp.add_argument("--shield", choices=SHIELD_CHOICES, default="vunet", help="(default: vunet)")
     tp.add_argument("--mode", choices=("multipath", "early_warning"), default="multipath",
                     help="shield mode (default: multipath)")
     tp.add_argument("--seed", type=int, default=0, help="episode seed (default: 0)")

@@ -47,6 +47,7 @@ SCENARIOS = {"Static": "vunet_gym/Static-v0", "Pedestrians": "vunet_gym/Pedestri
 DRIVERS = ("careful", "reckless", "noisy")
 SHIELD_NAMES = ("none", "vunet", "depth", "oracle")  # the default grid
 SHIELD_CHOICES = (*SHIELD_NAMES, "vunet-t")  # vunet-t: scored by GONet-t (`train gonet-t`)
+GONET_OF = {"vunet": "gonet", "vunet-t": "gonet-t"}  # the learned shields' GONet weight files
 DT = 1.0 / 3.0  # s, the control period
 
 
@@ -75,8 +76,8 @@ class EvalConfig:
             key |= {"mode": self.mode, "p_min": self.p_min, **self.extra}
         if shield == "depth":
             key["threshold"] = depth_threshold
-        if shield in ("vunet", "vunet-t"):
-            key["weights"] = shipped_weights_digest(("vunet", shield.replace("vunet", "gonet")))
+        if shield in GONET_OF:
+            key["weights"] = shipped_weights_digest(("vunet", GONET_OF[shield]))
         return key
 
 

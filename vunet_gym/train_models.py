@@ -22,7 +22,6 @@ weights folder, by default the package's ``vunet_gym/weights/``):
 
 from __future__ import annotations
 
-import hashlib
 import subprocess
 import time
 from dataclasses import asdict
@@ -33,7 +32,7 @@ import numpy as np
 import torch
 from torch.utils.data import Subset
 
-from vunet_gym.api import DEFAULT_WIDTH, GONET_WIDTH, WEIGHTS_DIR, GONet, VUNet
+from vunet_gym.api import DEFAULT_WIDTH, GONET_WIDTH, WEIGHTS_DIR, GONet, VUNet, weights_digest
 from vunet_gym.datasets import WindowDataset
 from vunet_gym.models import SNET_VARIANTS, GONetModel, VUNetModel, build_dnet_variant
 from vunet_gym.training import (
@@ -165,7 +164,6 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path = WE
             train_items = len(train)
         card = _card(name, data, kinds, results, config, train_items)
         if name == "gonet-t":
-            card["gonet_base"] = {"file": base_file.name, "sha256": hashlib.sha256(
-                base_file.read_bytes()).hexdigest()[:12]}
+            card["gonet_base"] = {"file": base_file.name, "sha256": weights_digest(base_file)}
         GONet(model).save_pretrained(path, card)
     return {"weights": str(path), **card}
