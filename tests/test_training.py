@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 
+import numpy as np
 import pytest
 import torch
 import torch.nn.functional as F
@@ -170,3 +171,25 @@ def test_gonet_t_classifier_alone_leaves_the_shared_nets_untouched(tmp_path):
     assert all(torch.equal(after[k], v) for k, v in shared.items())
     assert any(not torch.equal(a, b) for a, b in zip(before, model.classifier.parameters(),
                                                      strict=True))
+
+
+def test_train_model_gonet_on_generated_data(tmp_path):
+    """``vunet-gym train gonet`` end to end on a tiny generated data set: real HDF5 episodes,
+    the GAN stage with its own epoch count, shipped-format weights and card."""
+    from vunet_gym.api import GONet
+    from vunet_gym.datagen import GenConfig, generate
+    from vunet_gym.train_models import train_model
+
+    data = str(tmp_path / "data")
+    for kind in ("gs2", "gs3"):
+        generate(GenConfig(kind, data, episodes=7, steps=12, buildings=7, seed=2),
+                 progress=False, splits=("train", "val"))
+    card = train_model("gonet", data, runs=str(tmp_path / "runs"), weights_dir=tmp_path / "w",
+                       width=4, epochs=1, gan_epochs=2, batch_size=4, max_steps_per_epoch=1,
+                       lr=1e-3, progress=False)
+    stages = card["training"]
+    assert (stages["gonet_gan"]["epochs"], stages["gonet_invg"]["epochs"]) == (2, 1)
+    assert card["hyper"]["gan_epochs"] == 2 and card["data"]["kinds"] == ["gs2", "gs3"]
+    p = GONet.from_pretrained(card["weights"]).traversability(
+        np.zeros((2, 128, 128, 3), np.uint8))
+    assert p.shape == (2,) and ((p >= 0) & (p <= 1)).all()

@@ -48,9 +48,9 @@ def _train(args: argparse.Namespace) -> None:
     from vunet_gym.train_models import train_model
 
     card = train_model(args.name, args.data, runs=args.runs, weights_dir=args.weights_dir,
-                       width=args.width, epochs=args.epochs, batch_size=args.batch_size,
-                       max_steps_per_epoch=args.max_steps, lr=args.lr, bf16=not args.fp32,
-                       seed=args.seed)
+                       width=args.width, epochs=args.epochs, gan_epochs=args.gan_epochs,
+                       batch_size=args.batch_size, max_steps_per_epoch=args.max_steps,
+                       lr=args.lr, bf16=not args.fp32, seed=args.seed)
     for stage, r in card["training"].items():
         print(f"{stage}: {r['steps']} steps, {r['epochs']} epochs in {r['seconds']:.0f} s, "
               f"best validation {r['best_val']} (epoch {r['best_epoch']})")
@@ -150,6 +150,9 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--width", type=int, default=None, help="first-layer channels "
                        "(default: 16 for gonet, 8 for the others; the paper: 64; gonet-t: gonet's)")
     train.add_argument("--epochs", type=int, default=10, help="epochs (default: 10)")
+    train.add_argument("--gan-epochs", type=int, default=None,
+                       help="gonet: epochs of the GAN stage (default: --epochs; the inverse "
+                       "generator takes --epochs, the classifier at most 20 x --epochs)")
     train.add_argument("--batch-size", type=int, default=80, help="examples per step "
                        "(default: 80, the paper's)")
     train.add_argument("--max-steps", type=int, default=None,

@@ -26,7 +26,8 @@ def _eval_shield(args: argparse.Namespace) -> None:
     cfg = EvalConfig(out=args.out, scenarios=args.scenarios, drivers=args.drivers,
                      shields=args.shields, episodes=args.episodes, max_steps=args.max_steps,
                      seed=args.seed, split=args.split, mode=args.mode, p_min=args.p_min,
-                     depth_threshold=args.depth_threshold, fit_frames=args.fit_frames)
+                     depth_threshold=args.depth_threshold, fit_frames=args.fit_frames,
+                     extra={} if args.stop_steps is None else {"stop_steps": args.stop_steps})
     report = run_eval(cfg, workers=args.workers)
     print(f"depth threshold {report['depth_threshold']['threshold']:.2f} m")
     for r in report["results"]:
@@ -96,6 +97,9 @@ def add_shield_commands(sub: argparse._SubParsersAction) -> None:
                     help="shield mode (default: multipath)")
     ev.add_argument("--p-min", type=float, default=0.5, help="traversable-probability "
                     "threshold (default: the paper's 0.5)")
+    ev.add_argument("--stop-steps", type=int, default=None,
+                    help="stop window p(t) .. p(t + N) (default: the shield's, "
+                    "shields.base.STOP_STEPS)")
     ev.add_argument("--depth-threshold", type=float, default=None,
                     help="depth shield corridor length in metres (default: fit on validation "
                     "buildings, cached in OUT/depth_threshold.json)")

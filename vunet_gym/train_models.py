@@ -101,12 +101,12 @@ def _balanced(data: WindowDataset, seed: int) -> Subset:
 
 
 def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path = WEIGHTS_DIR,
-                width: int | None = None, epochs: int = 10, batch_size: int = 80,
-                max_steps_per_epoch: int | None = None, lr: float = 1e-4, bf16: bool = True,
-                seed: int = 0,
-                progress: bool = True) -> dict[str, Any]:
+                width: int | None = None, epochs: int = 10, gan_epochs: int | None = None,
+                batch_size: int = 80, max_steps_per_epoch: int | None = None, lr: float = 1e-4,
+                bf16: bool = True, seed: int = 0, progress: bool = True) -> dict[str, Any]:
     """Train ``name`` (see the module docstring), save its weights and card; returns the card.
-    ``width`` None: ``GONET_WIDTH`` for gonet, ``DEFAULT_WIDTH`` for the others."""
+    ``width`` None: ``GONET_WIDTH`` for gonet, ``DEFAULT_WIDTH`` for the others;
+    ``gan_epochs`` (gonet): the GAN stage's epochs, None = ``epochs``."""
     if name not in NAMES:
         raise ValueError(f"unknown model {name!r}; expected one of {NAMES}")
     if width is None:
@@ -145,7 +145,7 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path = WE
         # batch_size frames a step for GONet-t too
         config = GONetTrainConfig(**(common | {"epochs": 20 * epochs,
                                                "batch_size": max(1, batch_size // length)}),
-                                  gan_epochs=epochs,
+                                  gan_epochs=epochs if gan_epochs is None else gan_epochs,
                                   invg_epochs=epochs, classifier_lr=1e-4, patience=10)
         if name == "gonet-t":
             base_file = weights_file("gonet", weights_dir)
