@@ -109,6 +109,8 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path = WE
     ``gan_epochs`` (gonet): the GAN stage's epochs, None = ``epochs``."""
     if name not in NAMES:
         raise ValueError(f"unknown model {name!r}; expected one of {NAMES}")
+    if gan_epochs is not None and name != "gonet":
+        raise ValueError(f"gan_epochs applies to gonet only (its GAN stage), not to {name!r}")
     if width is None:
         width = GONET_WIDTH if name == "gonet" else DEFAULT_WIDTH
     torch.manual_seed(seed)
