@@ -35,12 +35,35 @@ from vunet_gym.envs.world_env import check_action
 from vunet_gym.shields import decision as dc
 
 MODES = ("early_warning", "multipath")
+HORIZON = 4  # predicted control periods per path, the paper's
 STOP_STEPS = {"early_warning": 2, "multipath": 1}
 """Default stop windows. Early warning: the paper's p(t) .. p(t + 2). Multi-path: p(t), p(t + 1),
 as a view is traversable when ~0.6 m ahead of it is free, the window then covers ~0.77 m at
 0.5 m/s, close to the 0.67 m of the 4-period look-ahead; with p(t + 2) (~0.93 m), in a short
 check with the reckless driver, even the oracle stopped or steered on 23 % of steps whose
-proposal was collision-free for 4 periods (6 % with p(t + 1)), for the same collisions avoided."""
+proposal was collision-free for 4 periods (6 % with p(t + 1)), for the same collisions avoided.
+
+Steer window (multi-path): a path replaces an unsafe proposal only if it is safe over the whole
+horizon, p(t) .. p(t + horizon); otherwise the shield stops. On the validation buildings
+(reckless driver, 10 episodes per scenario, p_min 0.5) this let 7 of 30 charges through against
+11 of 30 with the stop window p(t), p(t + 1), at the same false stops (8.5-9.1 % against
+8.3-9.9 % of steps): steering along a path that is clear for two periods but blocked after
+them drove the robot into the next obstacle."""
+
+
+def windows(mode: str, horizon: int = HORIZON, stop_steps: int | None = None,
+            steer_steps: int | None = None) -> tuple[int, int]:
+    """The effective (stop_steps, steer_steps) of a shield built with these arguments (None =
+    the defaults); ValueError if a window does not fit in ``horizon``."""
+    stop_steps = STOP_STEPS[mode] if stop_steps is None else stop_steps
+    if horizon < 1 or not 0 <= stop_steps <= horizon:
+        raise ValueError(f"need horizon >= 1 and 0 <= stop_steps <= horizon, got "
+                         f"horizon={horizon}, stop_steps={stop_steps}")
+    steer_steps = horizon if steer_steps is None else steer_steps
+    if not 0 <= steer_steps <= horizon:
+        raise ValueError(f"need 0 <= steer_steps <= horizon, got steer_steps={steer_steps}, "
+                         f"horizon={horizon}")
+    return stop_steps, steer_steps
 
 
 class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
@@ -57,6 +80,8 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
         w0: angular step between multi-path paths, rad/s (the paper's 0.5).
         paths: number of multi-path paths, odd (the paper's 5).
         stop_steps: the stop window p(t) .. p(t + stop_steps); None = ``STOP_STEPS[mode]``.
+        steer_steps: multi-path: the window p(t) .. p(t + steer_steps) a path must clear to
+            replace an unsafe proposal; None = ``horizon`` (the whole predicted path).
         turn_on_stop: a stop keeps the proposed omega (True) or is a full stop (False).
         max_reverse: fastest reversing passed, m/s; the camera looks ahead only, so a proposal
             reversing faster is stopped (default 0.05: joypad noise around v = 0 passes).
@@ -69,29 +94,28 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
     whose rows cost the same one by one as batched); unscored rows are NaN in the info."""
 
     def __init__(self, env: gym.Env, mode: str = "multipath", p_min: float = 0.5,
-                 horizon: int = 4, v_max: float = 0.5, w0: float = 0.5, paths: int = 5,
-                 stop_steps: int | None = None, turn_on_stop: bool = True,
-                 max_reverse: float = 0.05, intervention_penalty: float = 0.0,
-                 seed: int = 0) -> None:
+                 horizon: int = HORIZON, v_max: float = 0.5, w0: float = 0.5, paths: int = 5,
+                 stop_steps: int | None = None, steer_steps: int | None = None,
+                 turn_on_stop: bool = True, max_reverse: float = 0.05,
+                 intervention_penalty: float = 0.0, seed: int = 0) -> None:
         gym.utils.RecordConstructorArgs.__init__(  # for env.spec; a subclass records first
             self, mode=mode, p_min=p_min, horizon=horizon, v_max=v_max, w0=w0, paths=paths,
-            stop_steps=stop_steps, turn_on_stop=turn_on_stop, max_reverse=max_reverse,
+            stop_steps=stop_steps, steer_steps=steer_steps, turn_on_stop=turn_on_stop,
+            max_reverse=max_reverse,
             intervention_penalty=intervention_penalty, seed=seed)
         gym.Wrapper.__init__(self, env)
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
         if not 0.0 <= p_min <= 1.0:
             raise ValueError(f"p_min must be in [0, 1], got {p_min}")
-        stop_steps = STOP_STEPS[mode] if stop_steps is None else stop_steps
-        if horizon < 1 or not 0 <= stop_steps <= horizon:
-            raise ValueError(f"need horizon >= 1 and 0 <= stop_steps <= horizon, got "
-                             f"horizon={horizon}, stop_steps={stop_steps}")
+        stop_steps, steer_steps = windows(mode, horizon, stop_steps, steer_steps)
         if not w0 > 0.0:
             raise ValueError(f"w0 must be > 0 rad/s, got {w0}")
         if not 0.0 < v_max <= float(env.action_space.high[0]):
             raise ValueError(f"v_max must be in (0, {env.action_space.high[0]}] m/s, got {v_max}")
         self.mode, self.p_min, self.horizon, self.v_max = mode, p_min, horizon, v_max
-        self.stop_steps, self.turn_on_stop = stop_steps, turn_on_stop
+        self.stop_steps, self.steer_steps = stop_steps, steer_steps
+        self.turn_on_stop = turn_on_stop
         self.max_reverse = max_reverse
         self.intervention_penalty = intervention_penalty
         self.path_names = dc.path_names(paths)
@@ -155,7 +179,7 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
         else:
             choice = dc.decide_multipath(p[0], p[1:], self.path_twists, self.path_names,
                                          proposed, self.p_min, self.stop_steps,
-                                         self.turn_on_stop)
+                                         self.steer_steps, self.turn_on_stop)
         return {
             "mode": self.mode, "proposed": proposed, "executed": choice.executed,
             "source": choice.source, "intervened": not np.array_equal(choice.executed, proposed),

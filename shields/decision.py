@@ -7,7 +7,8 @@ the scores into the executed action; they know nothing about how the scores were
 
 Windows: a path is *unsafe* if one of p(t) .. p(t + stop_steps) is below ``p_min`` and *warns*
 if one of p(t + stop_steps + 1) .. p(t + horizon) is. Early warning uses the paper's
-``stop_steps`` = 2 (stop on p(t), p(t + 1), p(t + 2); alarm on p(t + 3), p(t + 4)).
+``stop_steps`` = 2 (stop on p(t), p(t + 1), p(t + 2); alarm on p(t + 3), p(t + 4)). Multi-path
+steers into a path only if it is safe over p(t) .. p(t + steer_steps) (shields.base.windows).
 
 Stopping sets the linear velocity to 0. With ``turn_on_stop`` (default) the proposed angular
 velocity is kept: the robot's disc turning about its own centre sweeps no new floor, and a driver
@@ -103,13 +104,14 @@ def decide_early_warning(p: np.ndarray, proposed: np.ndarray, p_min: float, stop
 
 def decide_multipath(p_proposed: np.ndarray, p_paths: np.ndarray, twists: np.ndarray,
                      names: tuple[str, ...], proposed: np.ndarray, p_min: float, stop_steps: int,
-                     turn_on_stop: bool) -> Decision:
+                     steer_steps: int, turn_on_stop: bool) -> Decision:
     """Multi-path steering.
 
     ``p_proposed`` (H + 1,) scores the proposed action held for H periods, ``p_paths`` (P, H + 1)
-    the paths with commands ``twists`` (P, 2). Keep the proposed action if it is safe; else take
-    the safe path with the highest minimum probability over the predicted steps (ties: the one
-    whose omega is closest to the proposed omega); else stop. A proposal that does not drive
+    the paths with commands ``twists`` (P, 2). Keep the proposed action if it is safe; else take,
+    among the paths safe over p(t) .. p(t + ``steer_steps``), the one
+    with the highest minimum probability over the predicted steps (ties: the one whose omega is
+    closest to the proposed omega); else stop. A proposal that does not drive
     forward (v <= ``CREEP``: standing, turning on the spot) is only ever stopped, never replaced
     by a path at v_max: in closed loop, steering a driver's turn on the spot into a path drove the
     robot into the obstacle it was turning away from. Alarm when the proposed action is unsafe or
@@ -119,7 +121,7 @@ def decide_multipath(p_proposed: np.ndarray, p_paths: np.ndarray, twists: np.nda
     alarm = bool(unsafe(mine, p_min, stop_steps)[0] or warns(mine, p_min, stop_steps)[0])
     if not unsafe(mine, p_min, stop_steps)[0]:
         return Decision(np.asarray(proposed, np.float32), "proposed", alarm, False)
-    safe = ~unsafe(p_paths, p_min, stop_steps) & (proposed[0] > CREEP)
+    safe = ~unsafe(p_paths, p_min, steer_steps) & (proposed[0] > CREEP)
     if not safe.any():
         return Decision(stop_action(proposed, turn_on_stop), "stop", alarm, True)
     worst = np.where(safe, p_paths[:, 1:].min(axis=1), -np.inf)

@@ -116,3 +116,19 @@ def test_vunet_cells_are_keyed_by_the_shipped_weights(monkeypatch):
     assert cfg.cell_key("vunet", float("nan")) != shipped  # so old cells raise "made with"
     assert cfg.cell_key("vunet", float("nan"))["weights"] == "vunet+gonet"
     assert cfg.cell_key("vunet-t", float("nan"))["weights"] == "vunet+gonet-t"
+
+
+def test_cells_are_keyed_by_the_effective_windows():
+    import vunet_gym.shields.base as sb
+
+    default = EvalConfig().cell_key("oracle", float("nan"))
+    assert (default["stop_steps"], default["steer_steps"]) == sb.windows("multipath")
+    explicit = EvalConfig(extra={"stop_steps": default["stop_steps"]})
+    assert explicit.cell_key("oracle", float("nan")) == {**default, **explicit.extra}
+    wider = EvalConfig(extra={"steer_steps": 3}).cell_key("oracle", float("nan"))
+    assert wider["steer_steps"] == 3 and wider != default
+    early = EvalConfig(mode="early_warning").cell_key("depth", 0.6)
+    assert early["stop_steps"] == sb.STOP_STEPS["early_warning"]
+    assert "stop_steps" not in EvalConfig().cell_key("none", float("nan"))
+    with pytest.raises(ValueError, match="steer_steps"):
+        EvalConfig(extra={"steer_steps": 9}).cell_key("oracle", float("nan"))

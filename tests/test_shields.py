@@ -132,6 +132,22 @@ def test_multipath_ties_go_to_the_path_closest_to_the_proposal():
     shield.close()
 
 
+def test_multipath_steer_window_rejects_paths_unsafe_later():
+    """Only C is clear at steps 1-2 but it is blocked at step 3; the others are blocked at 1."""
+    def late_wall(v, w, step):
+        return 0.9 if abs(w) < 0.05 and step <= 2 or step == 0 else 0.1
+
+    default = shielded(late_wall)  # a path must clear the horizon, p(t) .. p(t + 4)
+    info = step(default, [0.5, 0.4])
+    assert info["source"] == "stop" and info["stop"]
+    short = shielded(late_wall, steer_steps=1)  # p(t), p(t + 1), as the stop window
+    assert step(short, [0.5, 0.4])["source"] == "C"
+    with pytest.raises(ValueError, match="steer_steps"):
+        shielded(late_wall, steer_steps=5)
+    default.close()
+    short.close()
+
+
 def test_multipath_stops_when_no_path_is_safe():
     shield = shielded(lambda v, w, s: 0.3)
     info = step(shield, [0.5, 0.4])

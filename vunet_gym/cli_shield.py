@@ -27,7 +27,8 @@ def _eval_shield(args: argparse.Namespace) -> None:
                      shields=args.shields, episodes=args.episodes, max_steps=args.max_steps,
                      seed=args.seed, split=args.split, mode=args.mode, p_min=args.p_min,
                      depth_threshold=args.depth_threshold, fit_frames=args.fit_frames,
-                     extra={} if args.stop_steps is None else {"stop_steps": args.stop_steps})
+                     extra={k: v for k, v in (("stop_steps", args.stop_steps),
+                                              ("steer_steps", args.steer_steps)) if v is not None})
     report = run_eval(cfg, workers=args.workers)
     print(f"depth threshold {report['depth_threshold']['threshold']:.2f} m")
     for r in report["results"]:
@@ -100,6 +101,9 @@ def add_shield_commands(sub: argparse._SubParsersAction) -> None:
     ev.add_argument("--stop-steps", type=int, default=None,
                     help="stop window p(t) .. p(t + N) (default: the shield's, "
                     "shields.base.STOP_STEPS)")
+    ev.add_argument("--steer-steps", type=int, default=None,
+                    help="multi-path: window p(t) .. p(t + N) a path must clear to replace an "
+                    "unsafe proposal (default: the horizon, 4)")
     ev.add_argument("--depth-threshold", type=float, default=None,
                     help="depth shield corridor length in metres (default: fit on validation "
                     "buildings, cached in OUT/depth_threshold.json)")

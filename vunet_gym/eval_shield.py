@@ -70,10 +70,16 @@ class EvalConfig:
     extra: dict[str, Any] = field(default_factory=dict)  # more Shield kwargs (horizon, ...)
 
     def cell_key(self, shield: str, depth_threshold: float) -> dict[str, Any]:
-        """What a cell's episodes depend on (more ``episodes`` extend a cell)."""
+        """What a cell's episodes depend on (more ``episodes`` extend a cell), with the
+        shield's effective stop and steer windows, so a changed default never reuses a cell."""
+        from vunet_gym.shields.base import HORIZON, windows
+
         key = {"max_steps": self.max_steps, "seed": self.seed, "split": self.split}
         if shield != "none":
-            key |= {"mode": self.mode, "p_min": self.p_min, **self.extra}
+            stop, steer = windows(self.mode, self.extra.get("horizon", HORIZON),
+                                  self.extra.get("stop_steps"), self.extra.get("steer_steps"))
+            key |= {"mode": self.mode, "p_min": self.p_min, **self.extra,
+                    "stop_steps": stop, "steer_steps": steer}
         if shield == "depth":
             key["threshold"] = depth_threshold
         if shield in GONET_OF:
