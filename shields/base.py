@@ -101,8 +101,7 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
         gym.utils.RecordConstructorArgs.__init__(  # for env.spec; a subclass records first
             self, mode=mode, p_min=p_min, horizon=horizon, v_max=v_max, w0=w0, paths=paths,
             stop_steps=stop_steps, steer_steps=steer_steps, turn_on_stop=turn_on_stop,
-            max_reverse=max_reverse,
-            intervention_penalty=intervention_penalty, seed=seed)
+            max_reverse=max_reverse, intervention_penalty=intervention_penalty, seed=seed)
         gym.Wrapper.__init__(self, env)
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
