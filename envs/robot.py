@@ -77,6 +77,23 @@ class Turtlebot:
             p.resetJointState(self.body, link, 0.0, 0.0, physicsClientId=self.client)
         self.set_twist(0.0, 0.0)
 
+    def state(self) -> tuple:
+        """The full dynamic state: base position, orientation, linear and angular velocity,
+        and each wheel's (angle, speed); :meth:`set_state` puts it on a robot in another client."""
+        c = self.client
+        return (*p.getBasePositionAndOrientation(self.body, physicsClientId=c),
+                *p.getBaseVelocity(self.body, physicsClientId=c),
+                tuple(p.getJointState(self.body, j, physicsClientId=c)[:2] for j in (0, 1)))
+
+    def set_state(self, state: tuple) -> None:
+        """Set the state from :meth:`state` (of this robot or a twin of it)."""
+        pos, orn, lin, ang, wheels = state
+        c = self.client
+        p.resetBasePositionAndOrientation(self.body, pos, orn, physicsClientId=c)
+        p.resetBaseVelocity(self.body, lin, ang, physicsClientId=c)
+        for j, (angle, speed) in enumerate(wheels):
+            p.resetJointState(self.body, j, angle, speed, physicsClientId=c)
+
     def set_twist(self, v: float, omega: float) -> None:
         """Command wheel velocities for the twist (v m/s forward, omega rad/s counter-clockwise).
 

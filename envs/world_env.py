@@ -142,6 +142,7 @@ class WorldEnv(gym.Env):
         self.robot: rb.Turtlebot | None = None
         self.people: list[Humanoid] = []
         self.crowd: Crowd | None = None
+        self._twin: WorldEnv | None = None  # simulate()'s look-ahead world
 
     @classmethod
     def _make_config(cls, overrides: dict[str, Any]) -> dict[str, Any]:
@@ -267,34 +268,43 @@ class WorldEnv(gym.Env):
 
     def simulate(self, actions: np.ndarray) -> list[dict[str, Any]]:
         """Privileged look-ahead: run twists ``actions`` (k, 2) from the current state without
-        rendering, then restore the exact state (physics, people, random stream).
+        rendering, in a twin world; this one is left untouched.
+
+        The twin is a second pybullet client holding the same building, set to this world's
+        robot state, people and a copy of its random stream before every look-ahead. (Saving and
+        restoring this world's own pybullet state would not do: pybullet does not restore its
+        broadphase pair order, so a world that was looked ahead in drifted away from one that
+        was not, by 4.6 cm in 40 steps.)
 
         Returns one dict per step: ``collision``, ``fall``, ``traversable``, ``pose``. Stops
         early after a collision or fall. Used by the oracle shield (an upper bound).
         """
         actions = np.asarray(actions, np.float64).reshape(-1, 2)
-        state = p.saveState(physicsClientId=self.client)
-        rng_state = self.np_random.bit_generator.state
-        shared = {id(self.np_random): self.np_random, id(self.plan): self.plan}
-        crowd = copy.deepcopy(self.crowd, shared)
-        saved = (self._pose, self._twist)
+        twin = self._twin_now()
         out = []
-        try:
-            for a in actions:
-                hit, fall = self._advance(self._check_action(a))
-                out.append({"collision": hit, "fall": fall, "traversable": self.traversable(),
-                            "pose": self._pose.copy()})
-                if hit or fall:
-                    break
-        finally:
-            p.restoreState(stateId=state, physicsClientId=self.client)
-            p.removeState(state, physicsClientId=self.client)
-            self.np_random.bit_generator.state = rng_state
-            self.crowd = crowd
-            self._pose, self._twist = saved
-            if self.crowd is not None:
-                self._pose_people()
+        for a in actions:
+            hit, fall = twin._advance(self._check_action(a))
+            out.append({"collision": hit, "fall": fall, "traversable": twin.traversable(),
+                        "pose": twin._pose.copy()})
+            if hit or fall:
+                break
         return out
+
+    def _twin_now(self) -> WorldEnv:
+        """The look-ahead twin (built on first use, rebuilt with the building) in this world's
+        current state."""
+        if self._twin is None:
+            self._twin = type(self)(**self.config)
+        twin = self._twin
+        twin._load_building(self.plan.seed)
+        twin.robot.set_state(self.robot.state())
+        twin.np_random = copy.deepcopy(self.np_random)
+        twin.crowd = copy.deepcopy(self.crowd, {id(self.np_random): twin.np_random,
+                                                id(self.plan): self.plan})
+        twin._pose, twin._twist = self._pose.copy(), self._twist.copy()
+        if twin.crowd is not None:
+            twin._pose_people()
+        return twin
 
     def _check_action(self, action) -> np.ndarray:
         return check_action(action, self.action_space)
@@ -376,6 +386,9 @@ class WorldEnv(gym.Env):
         return np.concatenate([top, view], axis=1)
 
     def close(self) -> None:
+        if self._twin is not None:
+            self._twin.close()
+            self._twin = None
         if self.client is not None and p.isConnected(self.client):
             p.disconnect(self.client)
         self.client = None

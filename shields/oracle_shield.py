@@ -1,10 +1,11 @@
 """``OracleShield``: a perfect predictor of what VUNet + GONet estimate (an upper bound).
 
-It looks ahead in the simulation itself (``WorldEnv.simulate``: privileged, no rendering, the exact
-state, people and random stream restored afterwards) and scores each step with the ground truth
-that GONet is trained to predict: p(t + k) = 1.0 if the view after k periods is traversable and
-nothing collided or fell on the way, else 0.0; p(t) is the current view's ground truth. The same
-decision rules as the learned shield then apply, so the gap between the two is prediction error.
+It looks ahead in the simulation itself (``WorldEnv.simulate``: privileged, no rendering, in a
+twin of the world set to its exact state, people and random stream; the world itself is not
+touched) and scores each step with the ground truth that GONet is trained to predict:
+p(t + k) = 1.0 if the view after k periods is traversable and nothing collided or fell on the
+way, else 0.0; p(t) is the current view's ground truth. The same decision rules as the learned
+shield then apply, so the gap between the two is prediction error.
 """
 
 from __future__ import annotations

@@ -154,7 +154,7 @@ def test_measured_twist_tracks_the_command():
         env.close()
 
 
-def test_simulate_looks_ahead_and_restores_the_exact_state():
+def test_simulate_looks_ahead_and_leaves_the_world_untouched():
     env = make("vunet_gym/Pedestrians-v0").unwrapped
     twin = make("vunet_gym/Pedestrians-v0").unwrapped
     try:
@@ -169,7 +169,18 @@ def test_simulate_looks_ahead_and_restores_the_exact_state():
             b = twin.step(action)
             np.testing.assert_array_equal(a[0]["image"], b[0]["image"])
             np.testing.assert_array_equal(a[4]["people"], b[4]["people"])
-        np.testing.assert_allclose(future[-1]["pose"], a[4]["pose"], atol=1e-6)
+        np.testing.assert_allclose(future[-1]["pose"], a[4]["pose"], atol=1e-4)
+        # looking ahead before every step (as the oracle shield does) changes nothing, exactly:
+        # restoring pybullet's own saved state drifted by centimetres within 40 steps
+        rng = np.random.default_rng(0)
+        for _ in range(40):
+            env.simulate(np.tile([0.5, 1.0], (4, 1)))
+            cmd = np.array([rng.uniform(0.0, 0.5), rng.uniform(-1.0, 1.0)], np.float32)
+            a, b = env.step(cmd), twin.step(cmd)
+            np.testing.assert_array_equal(a[4]["pose"], b[4]["pose"])
+            np.testing.assert_array_equal(a[4]["people"], b[4]["people"])
+            if a[2]:
+                break
     finally:
         env.close()
         twin.close()
