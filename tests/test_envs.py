@@ -169,7 +169,7 @@ def test_simulate_looks_ahead_and_leaves_the_world_untouched():
             b = twin.step(action)
             np.testing.assert_array_equal(a[0]["image"], b[0]["image"])
             np.testing.assert_array_equal(a[4]["people"], b[4]["people"])
-        np.testing.assert_allclose(future[-1]["pose"], a[4]["pose"], atol=1e-4)
+        np.testing.assert_allclose(future[-1]["pose"], a[4]["pose"], atol=1e-6)
         # looking ahead before every step (as the oracle shield does) changes nothing, exactly:
         # restoring pybullet's own saved state drifted by centimetres within 40 steps
         rng = np.random.default_rng(0)
