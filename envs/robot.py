@@ -70,11 +70,7 @@ class Turtlebot:
     def reset_pose(self, x: float, y: float, yaw: float) -> None:
         """Teleport the robot to (x, y, yaw) at rest."""
         orn = p.getQuaternionFromEuler((0.0, 0.0, yaw))
-        p.resetBasePositionAndOrientation(self.body, (x, y, WHEEL_RADIUS), orn,
-                                          physicsClientId=self.client)
-        p.resetBaseVelocity(self.body, (0, 0, 0), (0, 0, 0), physicsClientId=self.client)
-        for link in (0, 1):
-            p.resetJointState(self.body, link, 0.0, 0.0, physicsClientId=self.client)
+        self.set_state(((x, y, WHEEL_RADIUS), orn, (0, 0, 0), (0, 0, 0), ((0.0, 0.0),) * 2))
         self.set_twist(0.0, 0.0)
 
     def state(self) -> tuple:

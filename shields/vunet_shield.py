@@ -34,7 +34,7 @@ def _pretrained(name: str, weights: str | None = None) -> Any:
     try:
         from vunet_gym import api
 
-        path = None if weights is None else api.WEIGHTS_DIR / f"{weights}.safetensors"
+        path = None if weights is None else api.shipped_weights(weights)
         return getattr(api, name).from_pretrained(path)
     except (ImportError, FileNotFoundError, OSError) as e:
         raise RuntimeError(f"VUNetShield needs {name.lower()}= or the shipped weights "

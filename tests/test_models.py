@@ -266,6 +266,20 @@ def test_folded_batchnorm_matches_and_bf16_is_close():
             assert low.dtype == torch.float32 and (low - ref).abs().mean() < 0.05
 
 
+def test_bf16_copy_casts_linears_once_and_keeps_the_classifier_float32():
+    size = 32
+    x = _images(4, size, 10)
+    gonet = _calibrated(GONetModel(8, size), x)
+    fast = for_inference(gonet, "cpu", bf16=True)
+    assert fast.gen.l0.weight.dtype == fast.invg.l4.weight.dtype == torch.bfloat16
+    assert fast.classifier.l_img.weight.dtype == torch.float32
+    autocast_cast = for_inference(gonet, "cpu", bf16=True)  # linears cast by autocast per call
+    autocast_cast.gen.l0.float()
+    autocast_cast.invg.l4.float()
+    with torch.no_grad(), torch.autocast("cpu", torch.bfloat16):
+        torch.testing.assert_close(fast(x)[0], autocast_cast(x)[0], atol=0, rtol=0)
+
+
 # --- public API ---------------------------------------------------------------------------------
 
 

@@ -54,8 +54,9 @@ Precision = Literal["auto", "bf16", "fp32"]
 ArrayLike = np.ndarray | torch.Tensor
 
 
-def _default_weights(name: str) -> Path:
-    return WEIGHTS_DIR / f"{name}.safetensors"
+def shipped_weights(stem: str) -> Path:
+    """The shipped weights file ``vunet_gym/weights/<stem>.safetensors`` (e.g. "gonet-t")."""
+    return WEIGHTS_DIR / f"{stem}.safetensors"
 
 
 def weights_digest(*paths: Path) -> str:
@@ -69,7 +70,7 @@ def weights_digest(*paths: Path) -> str:
 
 def shipped_weights_digest(names: tuple[str, ...] = ("vunet", "gonet")) -> str:
     """:func:`weights_digest` of the shipped ``names`` weight files."""
-    return weights_digest(*(_default_weights(name) for name in names))
+    return weights_digest(*(shipped_weights(name) for name in names))
 
 
 def _card_path(weights: Path) -> Path:
@@ -223,7 +224,7 @@ class _Pretrained(Generic[M]):
     ) -> Self:
         """Load safetensors weights and their JSON card (default: the shipped
         ``vunet_gym/weights/<vunet|gonet>.safetensors``); no network access."""
-        path = Path(path) if path is not None else _default_weights(cls._name)
+        path = Path(path) if path is not None else shipped_weights(cls._name)
         model = cls._build(load_card(path, cls._name)["config"])
         model.load_state_dict(safetensors.torch.load_file(path))
         return cls(model, device=device, precision=precision)

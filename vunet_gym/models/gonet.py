@@ -146,6 +146,8 @@ class GONetModel(nn.Module):
     are one time step of B sequences and ``state`` carries over between calls.
     """
 
+    float32_submodules = ("classifier",)  # run outside autocast, in float32 (see ``forward``)
+
     def __init__(
         self, width: int = 16, image_size: int = 128, *, temporal: bool = False
     ) -> None:

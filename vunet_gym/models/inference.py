@@ -54,11 +54,15 @@ def bf16_supported(device: torch.device | str) -> bool:
 
 def for_inference(module: nn.Module, device: torch.device | str, bf16: bool) -> nn.Module:
     """An eval-mode copy on ``device`` with BatchNorm folded, channels_last and, with ``bf16``,
-    bfloat16 conv/deconv weights (linear layers stay float32). The original is left untouched."""
+    bfloat16 conv/deconv/linear weights, except in the submodules named in the module's
+    ``float32_submodules`` (those that run outside autocast). Autocast would cast the float32
+    weights to bfloat16 on every call, so casting them once gives the same outputs, faster. The
+    original is left untouched."""
     fast = fold_batchnorm(copy.deepcopy(module).eval())
     fast = fast.to(device=device, memory_format=torch.channels_last)
     if bf16:
-        for m in fast.modules():
-            if isinstance(m, nn.Conv2d | nn.ConvTranspose2d):
+        keep = tuple(getattr(fast, "float32_submodules", ()))
+        for name, m in fast.named_modules():
+            if isinstance(m, _FOLDABLE) and not name.startswith(keep):
                 m.to(torch.bfloat16)
     return fast
