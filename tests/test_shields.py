@@ -364,3 +364,18 @@ def test_depth_points_corridor_and_paths():
     depths = np.stack([room(d) for d in (0.8, 1.0, 1.4, 1.6)])
     threshold, accuracy = fit_depth_threshold(depths, [False, False, True, True])
     assert accuracy == 1.0 and 1.0 - RADIUS <= threshold < 1.4 - RADIUS
+
+
+def test_op_profile_lists_where_a_real_decision_spends_its_time(one_torch_thread):
+    from vunet_gym import GONet, VUNet
+    from vunet_gym.bench_shield import op_profile
+
+    env = gym.make("vunet_gym/Static-v0", **FAST)
+    shield = VUNetShield(env, mode="multipath", vunet=VUNet(width=4, precision="fp32"),
+                         gonet=GONet(width=4, precision="fp32"))
+    obs, _ = shield.reset(seed=0)
+    rows = op_profile(shield, [(obs, np.array([0.3, 0.0], np.float32))] * 2, top=5)
+    assert len(rows) == 5 and all(r["ms"] > 0 and r["calls"] >= 0.5 for r in rows)
+    assert [r["ms"] for r in rows] == sorted((r["ms"] for r in rows), reverse=True)
+    assert any("conv" in r["op"] for r in rows)  # the nets' convolutions dominate
+    shield.close()

@@ -12,6 +12,8 @@ building; the naive one over the first ``naive_decisions`` of them):
   a fresh encoder pass, and DNet per step) and GONet called once per image.
 
 ``max_prob_diff`` is the largest |p_fast - p_naive| over the scored frames (bf16 numerics).
+With ``profile``, ``profile`` lists the ops that take the most time in a multi-path decision
+(torch.profiler: self CPU time and calls per decision).
 The shipped weights are used when present, else randomly initialised nets (``weights`` says
 which; latency does not depend on the weights).
 """
@@ -20,6 +22,7 @@ from __future__ import annotations
 
 import statistics
 import time
+from typing import Any
 
 import numpy as np
 import torch
@@ -88,8 +91,22 @@ def naive_multipath(model: VUNetModel, gonet: GONetModel, obs: dict[str, np.ndar
     return out
 
 
+def op_profile(shield: Any, frames: list[tuple[dict, np.ndarray]], top: int = 12) -> list[dict]:
+    """The ``top`` ops by self CPU time over one ``shield.assess`` per ``frames`` item
+    (observation, proposed action): ``op``, ``ms`` and ``calls`` per decision."""
+    from torch.profiler import ProfilerActivity, profile
+
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        for obs, action in frames:
+            shield.assess(action, obs)
+    rows = sorted(prof.key_averages(), key=lambda e: -e.self_cpu_time_total)[:top]
+    n = len(frames)
+    return [{"op": e.key, "ms": e.self_cpu_time_total / 1000 / n, "calls": e.count / n}
+            for e in rows]
+
+
 def bench_shield(decisions: int = 30, naive_decisions: int = 10, width: int | None = None,
-                 seed: int = 0) -> dict:
+                 seed: int = 0, profile: int = 0) -> dict:
     """Time VUNetShield decisions (see module docstring).
 
     Args:
@@ -97,11 +114,12 @@ def bench_shield(decisions: int = 30, naive_decisions: int = 10, width: int | No
         naive_decisions: the first frames of those to time the naive version on (it is slow).
         width: net width; None = the shipped weights, or the API's default width untrained.
         seed: episode and driver seed for the frames.
+        profile: multi-path decisions to profile after the timing (0: none).
 
     Returns:
         ``multipath_ms``, ``early_warning_ms``, ``naive_multipath_ms`` (medians), ``speedup``,
         ``max_prob_diff``, ``weights``, ``width``, ``bf16``, ``threads``, ``decisions``,
-        ``naive_decisions``.
+        ``naive_decisions``, and ``profile`` (see :func:`op_profile`) if asked for.
     """
     from vunet_gym.envs.world_env import CrossingEnv
     from vunet_gym.shields import VUNetShield
@@ -127,6 +145,9 @@ def bench_shield(decisions: int = 30, naive_decisions: int = 10, width: int | No
                         fast_p.append(verdict["probabilities"])
             result[f"{mode}_ms"] = 1000 * statistics.median(times)
         shield = VUNetShield(env, mode="multipath", vunet=vunet, gonet=gonet)
+        if profile:
+            timed = list(zip(obs_list[warm:], actions[warm:], strict=True))
+            result["profile"] = op_profile(shield, timed[:profile])
         model, gonet_model = vunet.model.eval(), gonet.model.eval()
         times, diffs = [], []
         frames = list(zip(obs_list[warm:], actions[warm:], fast_p, strict=True))
@@ -156,4 +177,8 @@ def format_bench_shield(result: dict) -> str:
                  f"{result['naive_multipath_ms']:7.1f} ms (speed-up x{result['speedup']:.1f}; "
                  f"median of {result['naive_decisions']})")
     lines.append(f"  max |p_fast - p_naive| {result['max_prob_diff']:.4f}")
+    if "profile" in result:
+        lines.append("  most time in one multi-path decision (self CPU ms, calls):")
+        lines += [f"    {r['op']:32s} {r['ms']:6.2f} ms {r['calls']:6.1f}"
+                  for r in result["profile"]]
     return "\n".join(lines)

@@ -71,7 +71,7 @@ def _bench(args: argparse.Namespace) -> None:
     if args.what == "shield":
         from vunet_gym.bench_shield import bench_shield, format_bench_shield
 
-        result = bench_shield()
+        result = bench_shield(profile=args.profile)
         print(json.dumps(result) if args.json else format_bench_shield(result))
     if args.what == "data":
         from vunet_gym.bench_data import bench_data
@@ -189,6 +189,9 @@ def build_parser() -> argparse.ArgumentParser:
                        help="data: gs2 episodes per worker count (default: 4)")
     bench.add_argument("--frames", type=int, default=60, help="frames to time (default: 60)")
     bench.add_argument("--people", type=int, default=5, help="walking people (default: 5)")
+    bench.add_argument("--profile", type=int, default=0,
+                       help="shield: also profile N multi-path decisions and list the ops that "
+                       "take the most time (default: 0, none)")
     bench.add_argument("--json", action="store_true", help="print one JSON object")
     bench.set_defaults(func=_bench)
 
