@@ -145,12 +145,11 @@ def bench_shield(decisions: int = 30, naive_decisions: int = 10, width: int | No
                         fast_p.append(verdict["probabilities"])
             result[f"{mode}_ms"] = 1000 * statistics.median(times)
         shield = VUNetShield(env, mode="multipath", vunet=vunet, gonet=gonet)
+        frames = list(zip(obs_list[warm:], actions[warm:], fast_p, strict=True))
         if profile:
-            timed = list(zip(obs_list[warm:], actions[warm:], strict=True))
-            result["profile"] = op_profile(shield, timed[:profile])
+            result["profile"] = op_profile(shield, [(o, a) for o, a, _ in frames[:profile]])
         model, gonet_model = vunet.model.eval(), gonet.model.eval()
         times, diffs = [], []
-        frames = list(zip(obs_list[warm:], actions[warm:], fast_p, strict=True))
         for obs, action, p in frames[:naive_decisions]:
             twists = shield.candidates(action)[1]
             t0 = time.perf_counter()

@@ -61,8 +61,8 @@ def for_inference(module: nn.Module, device: torch.device | str, bf16: bool) -> 
     fast = fold_batchnorm(copy.deepcopy(module).eval())
     fast = fast.to(device=device, memory_format=torch.channels_last)
     if bf16:
-        keep = tuple(getattr(fast, "float32_submodules", ()))
+        keep = set(getattr(fast, "float32_submodules", ()))
         for name, m in fast.named_modules():
-            if isinstance(m, _FOLDABLE) and not name.startswith(keep):
+            if isinstance(m, _FOLDABLE) and name.split(".")[0] not in keep:
                 m.to(torch.bfloat16)
     return fast
