@@ -62,6 +62,18 @@ def test_splits_are_by_building_disjoint_and_reproducible():
     assert counts == {"train": 28, "val": 6, "test": 6}
 
 
+def test_runs_of_two_seeds_share_a_directory(tmp_path):
+    out = str(tmp_path)
+    for seed in (0, 1):
+        generate(GenConfig("gs3", out, episodes=1, steps=3, seed=seed, buildings=4),
+                 progress=False)
+    manifest = json.load(open(os.path.join(out, "manifest.json")))
+    building = {e["file"]: e["building"] for e in manifest["episodes"]}
+    assert sorted(building) == ["gs3/gs3_00000.h5", "gs3/gs3_s1_00000.h5"]
+    assert building["gs3/gs3_00000.h5"] in building_splits(0, 4)  # each run's own pool
+    assert building["gs3/gs3_s1_00000.h5"] in building_splits(1, 4)
+
+
 def test_rerun_skips_finished_and_repairs_corrupt(tiny):
     path = os.path.join(tiny, "gs2", "gs2_00001.h5")
     with open(path, "wb") as f:

@@ -124,7 +124,8 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("--steps", type=int, default=100,
                      help="frames per episode at 1/3 s (default: 100); fewer if it ends early")
     gen.add_argument("--seed", type=int, default=0,
-                     help="run seed: buildings, splits and episodes (default: 0)")
+                     help="run seed: buildings, splits and episodes (default: 0); another seed's "
+                     "episodes are named KIND_sSEED_INDEX.h5, so runs can share a folder")
     gen.add_argument("--buildings", type=int, default=40,
                      help="building pool size, split 70/15/15 by building (default: 40)")
     gen.add_argument("--workers", type=int, default=2, help="processes (default: 2)")

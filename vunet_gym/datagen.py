@@ -8,7 +8,8 @@ Kinds (each a sequence of frames at the 1/3 s control period):
 - ``gs3-moving``: the robot moves among walking people (test data, as in the paper);
 - ``ped``: people keep crossing the robot's path (the paper's "Ped. DS").
 
-Storage: one HDF5 file per episode, ``DIR/<kind>/<kind>_<index>.h5``, with datasets ``images``
+Storage: one HDF5 file per episode, ``DIR/<kind>/<kind>_<index>.h5`` (``<kind>_s<seed>_<index>.h5``
+for a seed other than 0), with datasets ``images``
 (T,128,128,3) uint8, ``twist`` (T,2) commanded [v, omega] executed from frame t to t+1,
 ``odom_twist`` (T,2) measured over the same interval, ``pose`` (T,3) [x, y, yaw], ``traversable``
 (T,) bool, ``collision`` / ``fall`` (T,) bool (True on the frame at which the robot is in
@@ -87,7 +88,10 @@ def _episode_seed(cfg: GenConfig, index: int) -> int:
 
 
 def episode_path(cfg: GenConfig, index: int) -> str:
-    return os.path.join(cfg.out, cfg.kind, f"{cfg.kind}_{index:05d}.h5")
+    """``DIR/<kind>/<kind>_<index>.h5``; runs of another seed add ``_s<seed>`` before the index,
+    so one directory can hold the episodes of several building pools."""
+    run = "" if cfg.seed == 0 else f"_s{cfg.seed}"
+    return os.path.join(cfg.out, cfg.kind, f"{cfg.kind}{run}_{index:05d}.h5")
 
 
 def _make_env(cfg: GenConfig):
