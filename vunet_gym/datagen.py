@@ -9,14 +9,14 @@ Kinds (each a sequence of frames at the 1/3 s control period):
 - ``ped``: people keep crossing the robot's path (the paper's "Ped. DS").
 
 Storage: one HDF5 file per episode, ``DIR/<kind>/<kind>_<index>.h5`` (``<kind>_s<seed>_<index>.h5``
-for a seed other than 0), with datasets ``images``
-(T,128,128,3) uint8, ``twist`` (T,2) commanded [v, omega] executed from frame t to t+1,
-``odom_twist`` (T,2) measured over the same interval, ``pose`` (T,3) [x, y, yaw], ``traversable``
-(T,) bool, ``collision`` / ``fall`` (T,) bool (True on the frame at which the robot is in
-collision / over a drop-off; the episode ends there, and that last frame's twists are 0),
-optionally ``depth`` (T,60,80) float16 metres; attributes ``building``, ``split``, ``kind``,
-``dt``, ``seed``, ``index``. Files are written to a temporary name and renamed, so a killed run
-leaves only whole files; a rerun skips finished episodes. ``DIR/manifest.json`` lists them all.
+for a seed other than 0), with datasets ``images`` (T,128,128,3) uint8, ``twist`` (T,2) commanded
+[v, omega] executed from frame t to t+1, ``odom_twist`` (T,2) measured over the same interval,
+``pose`` (T,3) [x, y, yaw], ``traversable`` (T,) bool, ``collision`` / ``fall`` (T,) bool (True on
+the frame at which the robot is in collision / over a drop-off; the episode ends there, and that
+last frame's twists are 0), optionally ``depth`` (T,60,80) float16 metres; attributes ``building``,
+``split``, ``kind``, ``dt``, ``seed``, ``index``. Files are written to a temporary name and
+renamed, so a killed run leaves only whole files; a rerun skips finished episodes.
+``DIR/manifest.json`` lists them all.
 
 Splits are by building: the building pool of a run (``--buildings`` seeds derived from
 ``--seed``) is permuted and cut 70 / 15 / 15 into train / val / test, so every kind generated
