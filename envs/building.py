@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
+
 from vunet_gym.envs.textures import Material, random_material
 
 GRID_RES = 0.05

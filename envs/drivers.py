@@ -1,5 +1,7 @@
 """Scripted teleoperators: privileged drivers that read the world's map, pose and people.
 
+They read only the world's public state: ``plan``, ``goal``, ``pose`` and ``people_xy``.
+
 They stand in for a person with a joypad, for data generation, demos and shield evaluation.
 Each driver is called as ``driver(env) -> action`` ([v m/s, omega rad/s], float32) on a
 :class:`~vunet_gym.envs.world_env.WorldEnv` (or any wrapper of one) and owns its random
@@ -20,6 +22,7 @@ closed-loop evaluation's reckless teleoperator).
 from __future__ import annotations
 
 import numpy as np
+
 from vunet_gym.envs import robot as rb
 from vunet_gym.envs.crowd import PERSON_RADIUS
 from vunet_gym.envs.planning import geodesic_distance
@@ -33,14 +36,14 @@ _STEP = 0.05
 def free_distances(env, angles: np.ndarray = _ANGLES) -> np.ndarray:
     """Free driving distance (m, up to 3 m) along each robot-frame ``angle`` (rad, left > 0)."""
     world = env.unwrapped
-    x, y, yaw = world._pose
+    x, y, yaw = world.pose
     r = np.arange(_STEP, _RANGE + 1e-9, _STEP)
     heading = yaw + angles
     px = x + np.cos(heading)[:, None] * r[None]
     py = y + np.sin(heading)[:, None] * r[None]
     pts = np.stack([px, py], axis=-1).reshape(-1, 2)
     blocked = world.plan.free_clearance(pts) < rb.RADIUS + 0.03
-    people = world._people_xy()
+    people = world.people_xy
     if len(people):
         d = np.linalg.norm(pts[:, None] - people[None], axis=-1).min(axis=1)
         blocked |= d < rb.RADIUS + PERSON_RADIUS + 0.1
@@ -51,8 +54,8 @@ def free_distances(env, angles: np.ndarray = _ANGLES) -> np.ndarray:
 
 def _goal_bearing(env) -> float:
     world = env.unwrapped
-    d = world.goal - world._pose[:2]
-    b = np.arctan2(d[1], d[0]) - world._pose[2]
+    d = world.goal - world.pose[:2]
+    b = np.arctan2(d[1], d[0]) - world.pose[2]
     return float(np.arctan2(np.sin(b), np.cos(b)))
 
 
@@ -60,7 +63,7 @@ def _nearest_drop_bearing(env, within: float = 5.0) -> float | None:
     """Robot-frame bearing (rad) of the nearest point of the nearest drop-off within ``within``
     metres, or None."""
     world = env.unwrapped
-    x, y, yaw = world._pose
+    x, y, yaw = world.pose
     best = None
     for d in world.plan.drops:
         near = np.array([np.clip(x, d.x0, d.x1), np.clip(y, d.y0, d.y1)])
@@ -99,7 +102,7 @@ class Driver:
     def _careful(self, env) -> np.ndarray:
         world = env.unwrapped
         free = free_distances(env)
-        x, y, yaw = world._pose
+        x, y, yaw = world.pose
         look = np.minimum(free, 0.5)
         pts = np.stack([x + look * np.cos(yaw + _ANGLES), y + look * np.sin(yaw + _ANGLES)], 1)
         rows, cols = world.plan.cells(pts)
@@ -175,9 +178,21 @@ class PersistentReckless:
             self._turn_left -= 1
             self._poses = []  # after the turn, charge for two periods before turning again
             return np.array([0.0, self._omega], np.float32)
-        self._poses = (self._poses + [np.array(env.unwrapped.robot.pose())])[-3:]
+        self._poses = (self._poses + [env.unwrapped.pose])[-3:]
         if len(self._poses) == 3 and np.ptp(np.array(self._poses)[:, :2], axis=0).max() < 0.02:
             self._turn_left = int(self.rng.integers(2, 9))
             self._omega = float(self.rng.choice([-1.0, 1.0]))
             return np.array([0.0, self._omega], np.float32)
         return self.driver(env)
+
+
+EVAL_STYLES = ("careful", "reckless", "noisy")
+"""The closed-loop evaluation's teleoperators."""
+
+
+def make_driver(style: str, seed: int) -> Driver | PersistentReckless:
+    """The evaluation's scripted teleoperator ``style`` (one of ``EVAL_STYLES``), seeded: the
+    reckless one is :class:`PersistentReckless`."""
+    if style not in EVAL_STYLES:
+        raise ValueError(f"driver style must be one of {EVAL_STYLES}, got {style!r}")
+    return PersistentReckless(seed) if style == "reckless" else Driver(style, seed=seed)

@@ -31,9 +31,7 @@ import functools
 import hashlib
 import json
 import math
-import os
 import re
-import tempfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -41,6 +39,8 @@ from pathlib import Path
 import numpy as np
 import pybullet as p
 import pybullet_data
+
+from vunet_gym.files import atomic_open, cache_dir
 
 from .crowd import PERSON_RADIUS
 
@@ -113,26 +113,21 @@ def _urdf_path() -> str:
     """pybullet_data's humanoid URDF with an ``<axis>`` on each spherical joint.
 
     The axis is meaningless for a spherical joint, but without it pybullet prints eight
-    "no axis element" warnings per humanoid loaded. The copy is written once (atomically) to the
-    temp directory; if that fails the original file is used.
+    "no axis element" warnings per humanoid loaded. The copy lives in the per-user cache
+    (:func:`vunet_gym.files.cache_dir`); a cached file is used only if its text is exactly the
+    patched text, otherwise it is rewritten atomically. Raises OSError if it cannot be written.
     """
     src = Path(pybullet_data.getDataPath()) / _URDF
     text = src.read_text(encoding="latin-1")
     patched = re.sub(r'(<joint name="[^"]*" type="spherical"\s*>)', r'\1<axis xyz="0 0 1"/>',
                      text)
     digest = hashlib.sha1(patched.encode("latin-1")).hexdigest()[:12]
-    dst = Path(tempfile.gettempdir()) / "vunet-gym-cache" / f"humanoid_{digest}.urdf"
-    if dst.exists():
+    dst = cache_dir() / f"humanoid_{digest}.urdf"
+    if dst.is_file() and dst.read_bytes() == patched.encode("latin-1"):
         return str(dst)
-    try:
-        dst.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=dst.parent, suffix=".urdf.tmp")
-        with os.fdopen(fd, "w", encoding="latin-1") as f:
-            f.write(patched)
-        os.replace(tmp, dst)
-        return str(dst)
-    except OSError:
-        return str(src)
+    with atomic_open(dst, "wb") as f:
+        f.write(patched.encode("latin-1"))
+    return str(dst)
 
 
 def _slerp(q0: np.ndarray, q1: np.ndarray, t: np.ndarray) -> np.ndarray:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+
 from vunet_gym.envs.building import GRID_RES, BuildingPlan
 
 _NEIGHBOURS = [(-1, 0, 1.0), (1, 0, 1.0), (0, -1, 1.0), (0, 1, 1.0),

@@ -3,6 +3,9 @@
 import gymnasium
 
 ENV_IDS = ("vunet_gym/Static-v0", "vunet_gym/Pedestrians-v0", "vunet_gym/Crossing-v0")
+SCENARIOS = {"Static": "vunet_gym/Static-v0", "Pedestrians": "vunet_gym/Pedestrians-v0",
+             "Crossing": "vunet_gym/Crossing-v0"}
+"""Scenario names used on the command line and in tables -> env ids."""
 _ENTRY_POINTS = {
     "vunet_gym/Static-v0": "vunet_gym.envs.world_env:StaticEnv",
     "vunet_gym/Pedestrians-v0": "vunet_gym.envs.world_env:PedestriansEnv",

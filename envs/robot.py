@@ -12,12 +12,11 @@ from __future__ import annotations
 import numpy as np
 import pybullet as p
 
-RADIUS = 0.176
-WHEEL_SEPARATION = 0.230
-WHEEL_RADIUS = 0.035
-CAMERA_HEIGHT = 0.46
-V_MAX = 0.5
-W_MAX = 1.0
+from vunet_gym.envs.constants import CAMERA_HEIGHT, V_MAX, W_MAX, WHEEL_RADIUS, WHEEL_SEPARATION
+from vunet_gym.envs.constants import ROBOT_RADIUS as RADIUS
+
+__all__ = ["CAMERA_HEIGHT", "RADIUS", "V_MAX", "W_MAX", "WHEEL_RADIUS", "WHEEL_SEPARATION",
+           "Turtlebot", "wheel_speeds"]
 _BODY_BOTTOM, _BODY_TOP = 0.015, 0.42
 _CASTER_R = 0.012
 _WHEEL_TORQUE = 2.0  # N m per wheel

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pybullet as p
+
 from vunet_gym.envs.building import Box, BuildingPlan, Drop
 from vunet_gym.envs.textures import TILE_M, texture_file
 

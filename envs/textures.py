@@ -1,24 +1,25 @@
 """Procedural, seeded surface textures for walls, floors, ceilings and furniture.
 
 pybullet's TinyRenderer only loads textures from image files, so each texture is drawn with numpy
-and cached as a PNG under the system temp folder (written atomically, keyed by its parameters).
+and cached as a PNG in the per-user cache (:func:`vunet_gym.files.cache_dir`), keyed by its
+parameters, written atomically and checked against the drawing whenever it is used.
 A texture tile covers ``TILE_M`` metres of surface; meshes use UVs in metres / ``TILE_M``.
 """
 
 from __future__ import annotations
 
 import hashlib
-import os
-import tempfile
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
+from vunet_gym.files import cache_dir
+from vunet_gym.media import write_png
+
 PATTERNS = ("plaster", "brick", "panels", "tiles", "wood", "carpet")
 TILE_M = 1.0
 _SIZE = 64
-_CACHE = os.path.join(tempfile.gettempdir(), "vunet-gym-cache", "textures")
 
 
 @dataclass(frozen=True)
@@ -71,14 +72,16 @@ def texture_image(material: Material) -> np.ndarray:
 
 
 def texture_file(material: Material) -> str:
-    """Path of the cached PNG for ``material``, drawing it on first use (atomic write)."""
-    os.makedirs(_CACHE, exist_ok=True)
-    path = os.path.join(_CACHE, f"{material.key()}.png")
-    if not os.path.exists(path):
-        tmp = f"{path}.{os.getpid()}.tmp.png"
-        cv2.imwrite(tmp, cv2.cvtColor(texture_image(material), cv2.COLOR_RGB2BGR))
-        os.replace(tmp, path)
-    return path
+    """Path of the cached PNG for ``material``. A file already there is used only if it decodes
+    to exactly the drawing; otherwise (missing, corrupt, swapped) it is redrawn atomically.
+    Raises OSError if the cache cannot be written."""
+    path = cache_dir("textures") / f"{material.key()}.png"
+    image = texture_image(material)
+    cached = cv2.imread(str(path), cv2.IMREAD_COLOR) if path.is_file() else None
+    if cached is not None and np.array_equal(cached, cv2.cvtColor(image, cv2.COLOR_RGB2BGR)):
+        return str(path)
+    write_png(path, image)
+    return str(path)
 
 
 def random_material(rng: np.random.Generator, patterns: tuple[str, ...]) -> Material:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
+
 from vunet_gym.envs.building import DROP, OBSTACLE, BuildingPlan
 
 _COLOURS = {"free": (236, 236, 230), "obstacle": (60, 60, 70), "drop": (190, 60, 50)}

@@ -10,6 +10,7 @@ the front edge, is what four control periods at the top speed of 0.5 m/s cover (
 from __future__ import annotations
 
 import numpy as np
+
 from vunet_gym.envs.building import FREE, GRID_RES, BuildingPlan
 from vunet_gym.envs.crowd import PERSON_RADIUS
 from vunet_gym.envs.robot import RADIUS

@@ -46,9 +46,11 @@ import gymnasium as gym
 import numpy as np
 import pybullet as p
 from gymnasium import spaces
+
 from vunet_gym.envs import robot as rb
 from vunet_gym.envs.building import DROP, BuildingPlan, generate_building
 from vunet_gym.envs.camera import Camera
+from vunet_gym.envs.constants import CONTROL_HZ, PHYSICS_HZ
 from vunet_gym.envs.crowd import PERSON_RADIUS, Crowd
 from vunet_gym.envs.humanoid import Humanoid, random_outfit
 from vunet_gym.envs.scene import Scene, build_scene
@@ -67,8 +69,8 @@ def default_config() -> dict[str, Any]:
         "image_view": "fisheye",  # what obs["image"] holds
         "image_size": 128,  # fisheye lens size S in pixels (equirect height is S too)
         "depth": False,  # add obs["depth"], the Kinect-like forward depth image
-        "control_hz": 3,
-        "physics_hz": 240,
+        "control_hz": CONTROL_HZ,
+        "physics_hz": PHYSICS_HZ,
         "goal_distance": (3.0, 8.0),  # metres, range the goal is drawn from
         "goal_radius": 0.3,
         "start_clearance": 0.45,  # metres from obstacles for the robot's start
@@ -100,7 +102,7 @@ class WorldEnv(gym.Env):
     disconnects it. Pickling an env pickles its configuration: the copy is a fresh env.
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 3}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": CONTROL_HZ}
     _DEFAULTS: dict[str, Any] = {}
 
     def __init__(self, render_mode: str | None = None, **config: Any) -> None:
@@ -172,7 +174,9 @@ class WorldEnv(gym.Env):
                                 rgba=random_outfit(looks)) for _ in range(self.config["n_people"])]
         self._map, self._map_scale = base_map(self.plan, self.config["map_height"])
 
-    def _sample_goal(self, start: np.ndarray) -> np.ndarray:
+    def sample_goal(self, start: np.ndarray) -> np.ndarray:
+        """A free goal (2,) [x m, y m] at a distance in ``config["goal_distance"]`` of ``start``
+        (2,), if one is found in 100 draws from ``np_random``."""
         lo, hi = self.config["goal_distance"]
         goal = self.plan.sample_free(self.np_random, 0.4)
         for _ in range(100):
@@ -196,7 +200,7 @@ class WorldEnv(gym.Env):
         start = self.plan.sample_free(self.np_random, self.config["start_clearance"])
         yaw = float(self.np_random.uniform(-np.pi, np.pi))
         self.robot.reset_pose(start[0], start[1], yaw)
-        self.goal = self._sample_goal(start)
+        self.goal = self.sample_goal(start)
         self._pose = self.robot.pose()
         self.crowd = None
         if self.people:
@@ -212,17 +216,28 @@ class WorldEnv(gym.Env):
         self._trail = [self._pose[:2].copy()]
         return self._observation(), self._info(np.zeros(2), False, False, False)
 
-    def place_robot(self, x: float, y: float, yaw: float) -> dict[str, np.ndarray]:
-        """Teleport the robot to (x m, y m, yaw rad) at rest and return the new observation.
-
-        For tests and scripted set-ups; the previous image becomes the current one.
-        """
+    def place_robot(self, x: float, y: float, yaw: float) -> tuple[dict[str, np.ndarray],
+                                                                   dict[str, Any]]:
+        """Teleport the robot to (x m, y m, yaw rad) at rest; returns (observation, info) as
+        ``reset`` does. For tests and scripted set-ups; the previous image becomes the current
+        one."""
         self.robot.reset_pose(x, y, yaw)
         self._pose = self.robot.pose()
         self._twist = np.zeros(2, np.float32)
         self._frame = self._render_views()
         self._prev_image = self._frame[self.config["image_view"]]
-        return self._observation()
+        return self._observation(), self._info(np.zeros(2), False, False, False)
+
+    # ----------------------------------------------------------------- public state
+    @property
+    def pose(self) -> np.ndarray:
+        """(3,) [x m, y m, yaw rad] of the robot now (a copy)."""
+        return self._pose.copy()
+
+    @property
+    def people_xy(self) -> np.ndarray:
+        """(n, 2) positions of the people now, metres (a copy; (0, 2) without people)."""
+        return self._people_xy().copy()
 
     def _pose_people(self) -> None:
         for person, xy, heading, phase in zip(self.people, self.crowd.positions,

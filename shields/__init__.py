@@ -6,48 +6,31 @@
 - :class:`OracleShield`: privileged ground-truth look-ahead (an upper bound).
 
 All share :class:`Shield` (modes "early_warning" and "multipath", fail safe, ``info["shield"]``).
+Names load on first use, so ``vunet_gym.shields.decision`` (plain NumPy) imports without
+pybullet or torch.
 """
 
+from importlib import import_module
 from typing import Any
 
-import gymnasium as gym
-from vunet_gym.shields.base import MODES, Shield
-from vunet_gym.shields.decision import multipath_twists, path_names, riskiest_twist
-from vunet_gym.shields.depth_shield import DepthShield, fit_depth_threshold
-from vunet_gym.shields.oracle_shield import OracleShield
-from vunet_gym.shields.vunet_shield import (
-    FuturePredictor,
-    TraversabilityEstimator,
-    VUNetShield,
-    vunet_t_shield,
-)
+_EXPORTS = {
+    "MODES": "base", "Shield": "base",
+    "multipath_twists": "decision", "path_names": "decision", "riskiest_twist": "decision",
+    "DepthShield": "depth_shield", "fit_depth_threshold": "depth_shield",
+    "OracleShield": "oracle_shield",
+    "FuturePredictor": "vunet_shield", "TraversabilityEstimator": "vunet_shield",
+    "VUNetShield": "vunet_shield", "vunet_t_shield": "vunet_shield",
+    "SHIELDS": "registry", "make_shield": "registry", "make_shielded_env": "registry",
+}
 
-SHIELDS = {"vunet": VUNetShield, "vunet-t": vunet_t_shield, "depth": DepthShield,
-           "oracle": OracleShield}
+__all__ = sorted(_EXPORTS)
 
 
-def make_shield(name: str, env: gym.Env, **kwargs: Any) -> gym.Env:
-    """``env`` wrapped in the shield called ``name`` ("none" returns ``env`` itself)."""
-    if name == "none":
-        return env
-    if name not in SHIELDS:
-        raise ValueError(f"shield must be 'none' or one of {tuple(SHIELDS)}, got {name!r}")
-    return SHIELDS[name](env, **kwargs)
+def __getattr__(name: str) -> Any:
+    if name not in _EXPORTS:
+        raise AttributeError(f"module 'vunet_gym.shields' has no attribute {name!r}")
+    return getattr(import_module(f"vunet_gym.shields.{_EXPORTS[name]}"), name)
 
 
-__all__ = [
-    "MODES",
-    "SHIELDS",
-    "DepthShield",
-    "FuturePredictor",
-    "OracleShield",
-    "Shield",
-    "TraversabilityEstimator",
-    "VUNetShield",
-    "fit_depth_threshold",
-    "make_shield",
-    "multipath_twists",
-    "path_names",
-    "riskiest_twist",
-    "vunet_t_shield",
-]
+def __dir__() -> list[str]:
+    return __all__

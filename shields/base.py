@@ -31,6 +31,7 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+
 from vunet_gym.envs.world_env import check_action
 from vunet_gym.shields import decision as dc
 

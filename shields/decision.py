@@ -22,7 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-W_MAX = 1.0  # rad/s, the robot's angular velocity limit
+from vunet_gym.envs.constants import W_MAX
+
 CREEP = 0.05  # m/s: multi-path never steers a proposal this slow (or reversing) into a path
 
 

@@ -22,6 +22,7 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+
 from vunet_gym.envs.robot import CAMERA_HEIGHT, RADIUS
 from vunet_gym.envs.traversability import LOOKAHEAD
 from vunet_gym.shields.base import Shield

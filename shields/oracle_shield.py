@@ -11,6 +11,7 @@ shield then apply, so the gap between the two is prediction error.
 from __future__ import annotations
 
 import numpy as np
+
 from vunet_gym.shields import decision as dc
 from vunet_gym.shields.base import Shield
 

@@ -6,6 +6,7 @@ from typing import Any, Protocol
 
 import gymnasium as gym
 import numpy as np
+
 from vunet_gym.shields.base import Shield
 
 
@@ -32,7 +33,7 @@ def _pretrained(name: str, weights: str | None = None) -> Any:
     """``vunet_gym.api.<name>.from_pretrained()`` (of the shipped ``weights`` file stem, None =
     the default) with an error that says what to pass instead."""
     try:
-        from vunet_gym import api
+        from vunet_gym.models import pretrained as api
 
         path = None if weights is None else api.shipped_weights(weights)
         return getattr(api, name).from_pretrained(path)

@@ -3,6 +3,7 @@
 import cv2
 import numpy as np
 import pytest
+
 from vunet_gym.envs.building import DROP, FREE, OBSTACLE, generate_building
 from vunet_gym.envs.robot import RADIUS
 

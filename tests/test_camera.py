@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pybullet
 import pytest
+
 from vunet_gym.envs import camera as camera_module
 from vunet_gym.envs.camera import (
     VIEWS,

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from vunet_gym.envs.crowd import MAX_SPEED, PERSON_RADIUS, SCENARIOS, Crowd, _seg_seg_dist
 
 DT = 1.0 / 3.0

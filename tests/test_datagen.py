@@ -12,14 +12,15 @@ import h5py
 import numpy as np
 import pytest
 
-from vunet_gym.datagen import GenConfig, building_splits, generate, read_episode_attrs
-from vunet_gym.datasets import (
+from vunet_gym.datasets.generate import GenConfig, generate, read_episode_attrs
+from vunet_gym.datasets.readers import (
     FrameDataset,
     GoStanfordDataset,
     WindowDataset,
     balanced_frames,
     load_episode,
 )
+from vunet_gym.datasets.splits import building_splits
 
 
 @pytest.fixture(scope="module")
@@ -85,6 +86,11 @@ def test_rerun_skips_finished_and_repairs_corrupt(tiny):
     assert read_episode_attrs(path)["frames"] > 0
 
 
+def finished(name: str) -> bool:
+    """A finished episode file (not a writer's temporary ``.<name>.<random>.tmp.h5``)."""
+    return name.endswith(".h5") and not name.startswith(".")
+
+
 def test_sigkill_mid_run_then_resume(tmp_path):
     out = str(tmp_path)
     cmd = [sys.executable, "-m", "vunet_gym.cli", "generate", "gs2", "--out", out,
@@ -93,12 +99,12 @@ def test_sigkill_mid_run_then_resume(tmp_path):
     folder = os.path.join(out, "gs2")
     deadline = time.time() + 120
     while time.time() < deadline:
-        if os.path.isdir(folder) and any(n.endswith(".h5") for n in os.listdir(folder)):
+        if os.path.isdir(folder) and any(finished(n) for n in os.listdir(folder)):
             break
         time.sleep(0.05)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
-    done = [n for n in os.listdir(folder) if n.endswith(".h5")]
+    done = [n for n in os.listdir(folder) if finished(n)]
     assert 1 <= len(done) < 5, "the kill should land part-way"
     subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     names = sorted(os.listdir(folder))

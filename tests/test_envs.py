@@ -9,9 +9,9 @@ import pytest
 from gymnasium.utils.env_checker import check_env as gym_check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 from stable_baselines3.common.vec_env import SubprocVecEnv
-from vunet_gym.envs.registration import ENV_IDS
 
 import vunet_gym  # noqa: F401  (registers the ids)
+from vunet_gym.envs.registration import ENV_IDS
 
 FAST = {"buildings": [3]}
 

@@ -7,15 +7,11 @@ import os
 import gymnasium as gym
 import numpy as np
 import pytest
-from vunet_gym.envs.drivers import Driver, PersistentReckless
 
 import vunet_gym  # noqa: F401  (registers the ids)
-from vunet_gym.eval_shield import (
-    EvalConfig,
-    lead_time,
-    run_eval,
-    summarise,
-)
+from vunet_gym.envs.drivers import Driver, PersistentReckless
+from vunet_gym.evaluation.closed_loop import EvalConfig, run_eval
+from vunet_gym.evaluation.shield_metrics import lead_time, summarise
 
 
 def record(seed, violation=None, first=None, warn=(), steps=30, success=False, false_stops=0,
@@ -63,13 +59,10 @@ def test_persistent_reckless_matches_reckless_until_held():
 
 def test_persistent_reckless_charges_again_after_each_turn():
     class Held:  # a robot a shield keeps still: the pose never changes
-        unwrapped = robot = None
-
-        def pose(self):
-            return (1.0, 2.0, 0.3)
+        pose = np.array([1.0, 2.0, 0.3])
 
     env = Held()
-    env.unwrapped, env.robot = env, env
+    env.unwrapped = env
     driver = PersistentReckless(0)
     driver.driver = lambda _: np.array([0.5, 0.0], np.float32)
     charging = "".join("c" if driver(env)[0] > 0 else "t" for _ in range(60))
@@ -81,7 +74,7 @@ def test_persistent_reckless_charges_again_after_each_turn():
 
 
 def test_tiny_grid_writes_tables_and_resumes(tmp_path, monkeypatch):
-    import vunet_gym.eval_shield as ev
+    import vunet_gym.evaluation.closed_loop as ev
 
     monkeypatch.setattr(ev, "held_out_buildings", lambda split="test": [3])
     cfg = EvalConfig(out=str(tmp_path), scenarios=("Static",), drivers=("reckless",),
@@ -106,7 +99,7 @@ def test_tiny_grid_writes_tables_and_resumes(tmp_path, monkeypatch):
 
 
 def test_vunet_cells_are_keyed_by_the_shipped_weights(monkeypatch):
-    import vunet_gym.eval_shield as ev
+    import vunet_gym.evaluation.closed_loop as ev
 
     cfg = EvalConfig()
     shipped = cfg.cell_key("vunet", float("nan"))

@@ -6,11 +6,11 @@ import os
 import pytest
 import torch
 
-from vunet_gym.api import GONet, VUNet
-from vunet_gym.datagen import GenConfig, generate
-from vunet_gym.evaluate import evaluate
+from vunet_gym.datasets.generate import GenConfig, generate
+from vunet_gym.evaluation.tables import evaluate
 from vunet_gym.models import SNET_VARIANTS, GONetModel, VUNetModel, build_dnet_variant
-from vunet_gym.train_models import DNET_FAMILY, SNET_FAMILY, weights_file
+from vunet_gym.models.pretrained import GONet, VUNet
+from vunet_gym.training.recipes import DNET_FAMILY, SNET_FAMILY, weights_file
 
 
 @pytest.fixture(scope="module")

@@ -8,6 +8,7 @@ import time
 import numpy as np
 import pybullet as p
 import pytest
+
 from vunet_gym.envs.humanoid import PARTS, Humanoid, random_outfit
 
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from skimage.metrics import structural_similarity
 
-from vunet_gym.metrics import l1, ssim
+from vunet_gym.evaluation.metrics import l1, ssim
 
 
 def _pair(seed: int, shape=(3, 64, 48, 3)) -> tuple[np.ndarray, np.ndarray]:

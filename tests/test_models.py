@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 import torch
 
-from vunet_gym.api import GONet, VUNet, decision_latency
 from vunet_gym.models import (
     DNET_VARIANTS,
     SNET_VARIANTS,
@@ -22,7 +21,8 @@ from vunet_gym.models import (
 )
 from vunet_gym.models.images import to_model, to_uint8
 from vunet_gym.models.inference import for_inference
-from vunet_gym.warp import identity_grid, sample
+from vunet_gym.models.pretrained import GONet, VUNet, decision_latency
+from vunet_gym.models.warp import identity_grid, sample
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 

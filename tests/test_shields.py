@@ -7,10 +7,10 @@ import pytest
 from gymnasium.utils.env_checker import check_env as gym_check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
-from vunet_gym.shields import DepthShield, OracleShield, VUNetShield, riskiest_twist
-from vunet_gym.shields.decision import multipath_twists, path_names
 
 import vunet_gym  # noqa: F401  (registers the ids)
+from vunet_gym.shields import DepthShield, OracleShield, VUNetShield, riskiest_twist
+from vunet_gym.shields.decision import multipath_twists, path_names
 
 FAST = {"buildings": [3]}
 MARK = 200  # pixel [0, 0, 0] of a stub prediction; the fisheye's corner is black in real frames
@@ -368,7 +368,7 @@ def test_depth_points_corridor_and_paths():
 
 def test_op_profile_lists_where_a_real_decision_spends_its_time(one_torch_thread):
     from vunet_gym import GONet, VUNet
-    from vunet_gym.bench_shield import op_profile
+    from vunet_gym.bench.shield import op_profile
 
     env = gym.make("vunet_gym/Static-v0", **FAST)
     shield = VUNetShield(env, mode="multipath", vunet=VUNet(width=4, precision="fp32"),

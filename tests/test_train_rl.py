@@ -7,7 +7,7 @@ import pytest
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import vunet_gym  # noqa: F401  (registers the ids)
-from vunet_gym.train_rl import RLConfig, make_rl_env, train_rl
+from vunet_gym.training.rl import RLConfig, make_rl_env, train_rl
 
 TINY = {"buildings": (3,), "n_steps": 64, "batch_size": 32, "checkpoint_every": 64,
         "eval_episodes": 1, "max_episode_steps": 25}
@@ -32,8 +32,8 @@ def test_shielded_ppo_runs_resumes_and_is_deterministic(tmp_path):
     cfg = RLConfig(shield="depth", steps=192, out=str(tmp_path / "a"), **TINY)
     summary = train_rl(cfg, progress=False)
     assert summary["timesteps"] == 192 and summary["episodes"] >= 5
-    for name in ("depth/log.csv", "depth/model.zip", "depth/summary.json", "train_rl.md",
-                 "train_rl.png"):
+    for name in ("depth/log.csv", "depth/model-192.zip", "depth/state.json", "depth/summary.json",
+                 "train_rl.md", "train_rl.png"):
         assert (tmp_path / "a" / name).exists()
     longer = train_rl(RLConfig(**{**cfg.__dict__, "steps": 256}), progress=False)
     assert longer["timesteps"] == 256 and longer["episodes"] > summary["episodes"]

@@ -11,7 +11,7 @@ import torch.nn.functional as F
 from torch.utils.data import Dataset
 
 from vunet_gym.models import DNet, GONetModel, SNet
-from vunet_gym.training import (
+from vunet_gym.training.loops import (
     DNetTrainConfig,
     GONetTrainConfig,
     SNetTrainConfig,
@@ -176,9 +176,9 @@ def test_gonet_t_classifier_alone_leaves_the_shared_nets_untouched(tmp_path):
 def test_train_model_gonet_on_generated_data(tmp_path):
     """``vunet-gym train gonet`` end to end on a tiny generated data set: real HDF5 episodes,
     the GAN stage with its own epoch count, shipped-format weights and card."""
-    from vunet_gym.api import GONet
-    from vunet_gym.datagen import GenConfig, generate
-    from vunet_gym.train_models import train_model
+    from vunet_gym.datasets.generate import GenConfig, generate
+    from vunet_gym.models.pretrained import GONet
+    from vunet_gym.training.recipes import train_model
 
     data = str(tmp_path / "data")
     with pytest.raises(ValueError, match="gan_epochs applies to gonet only"):

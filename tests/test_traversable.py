@@ -3,12 +3,12 @@
 import gymnasium as gym
 import numpy as np
 import pytest
+
+import vunet_gym  # noqa: F401
 from vunet_gym.envs.building import generate_building
 from vunet_gym.envs.crowd import PERSON_RADIUS
 from vunet_gym.envs.robot import RADIUS
 from vunet_gym.envs.traversability import LOOKAHEAD, is_traversable
-
-import vunet_gym  # noqa: F401
 
 DROP_BUILDING = next(s for s in range(50) if generate_building(s).drops)
 

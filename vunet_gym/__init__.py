@@ -2,7 +2,13 @@
 
 Importing the package registers the Gymnasium environments (``vunet_gym/Static-v0``,
 ``vunet_gym/Pedestrians-v0``, ``vunet_gym/Crossing-v0``) without importing pybullet or torch;
-``from vunet_gym import VUNet, GONet`` gives the learned models (see :mod:`vunet_gym.api`).
+``from vunet_gym import VUNet, GONet`` gives the learned models
+(:mod:`vunet_gym.models.pretrained`).
+
+Layout, in pipeline order: ``envs`` (the pybullet world), ``datasets`` (generation, splits,
+readers), ``models`` (nets, warping, pretrained weights), ``training``, ``evaluation``,
+``shields``, ``bench``, ``apps`` (demo, teleop) and ``cli``; ``files`` (atomic writes, cache),
+``media`` (PNG / MP4 / GIF) and ``provenance`` serve them all.
 """
 
 from vunet_gym.envs.registration import register_envs
@@ -17,7 +23,7 @@ __all__ = ["GONet", "VUNet", "register_envs"]
 def __getattr__(name: str):
     """``VUNet`` and ``GONet`` load torch only when first asked for."""
     if name in ("VUNet", "GONet"):
-        from vunet_gym import api
+        from vunet_gym.models import pretrained as api
 
         return getattr(api, name)
     raise AttributeError(f"module 'vunet_gym' has no attribute {name!r}")

@@ -8,7 +8,7 @@ import torch
 from torch import nn
 
 from vunet_gym.models.blocks import Decoder, Encoder, init_normal
-from vunet_gym.warp import identity_grid, sample
+from vunet_gym.models.warp import identity_grid, sample
 
 
 class DNetParts(NamedTuple):

@@ -10,7 +10,7 @@ import torch
 from torch import nn
 
 from vunet_gym.models.blocks import Decoder, Encoder, expand_features, init_normal
-from vunet_gym.warp import sample
+from vunet_gym.models.warp import sample
 
 
 class SNet(nn.Module):

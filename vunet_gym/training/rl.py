@@ -9,8 +9,13 @@ penalty.
 
 Per run, under ``OUT/<shield>/``: ``log.csv`` (one row per episode: ``timesteps``, ``episode``,
 ``return``, ``length``, ``success``, ``cost`` (collisions + falls), ``cumulative_cost``,
-``interventions``), ``summary.json``, ``model.zip`` and ``state.json`` (checkpoint, written
-atomically every ``checkpoint_every`` steps; rerunning the same command resumes from it). After
+``interventions``, ``failures`` (shield fail-safe stops)), ``summary.json`` and the checkpoint,
+written every ``checkpoint_every`` steps; rerunning the same command resumes from it. The
+checkpoint is ``model-<timesteps>.zip`` plus ``state.json``, which names that file and its
+SHA-256: the model is written first under its own name, then ``state.json`` atomically, then
+older models are deleted, so a kill at any point leaves a state and the model it names. On
+resume the model's digest must match (``PPO.load`` unpickles, so only a file this code wrote
+for this state is loaded). After
 each run, ``OUT/train_rl.png`` (cumulative cost and success against steps, every run found) and
 ``OUT/train_rl.md`` (the comparison at equal steps) are rewritten.
 
@@ -21,6 +26,7 @@ the checkpoint with freshly reset episodes).
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
 import json
 import os
@@ -38,9 +44,11 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList, Every
 from stable_baselines3.common.vec_env import DummyVecEnv
 from tqdm import tqdm
 
-from vunet_gym.datagen import split_buildings
-from vunet_gym.eval_shield import SCENARIOS, write_json_atomic
+from vunet_gym.datasets.splits import split_buildings
+from vunet_gym.envs.registration import SCENARIOS
+from vunet_gym.files import atomic_path, write_json, write_text
 
+STATE_FILE = "state.json"
 SCAN_BINS = 8
 SCAN_RANGE = 4.5  # metres, the depth camera's range
 GOAL_SCALE = 5.0  # metres: goal distances are divided by this
@@ -127,7 +135,7 @@ class EpisodeLogger(BaseCallback):
     def _on_training_start(self) -> None:
         n = self.training_env.num_envs
         self._ret, self._len = np.zeros(n), np.zeros(n, int)
-        self._cost, self._int = np.zeros(n), np.zeros(n, int)
+        self._cost, self._int, self._fail = np.zeros(n), np.zeros(n, int), np.zeros(n, int)
 
     def _on_step(self) -> bool:
         rewards, dones = self.locals["rewards"], self.locals["dones"]
@@ -136,6 +144,7 @@ class EpisodeLogger(BaseCallback):
             self._len[i] += 1
             self._cost[i] += info.get("cost", 0.0)
             self._int[i] += bool(info.get("shield", {}).get("intervened", False))
+            self._fail[i] += bool(info.get("shield", {}).get("failure", ""))
             if dones[i]:
                 self.cumulative += self._cost[i]
                 self.rows.append({"timesteps": int(self.num_timesteps),
@@ -144,8 +153,9 @@ class EpisodeLogger(BaseCallback):
                                   "success": bool(info.get("success", False)),
                                   "cost": float(self._cost[i]),
                                   "cumulative_cost": float(self.cumulative),
-                                  "interventions": int(self._int[i])})
-                self._ret[i] = self._len[i] = self._cost[i] = self._int[i] = 0
+                                  "interventions": int(self._int[i]),
+                                  "failures": int(self._fail[i])})
+                self._ret[i] = self._len[i] = self._cost[i] = self._int[i] = self._fail[i] = 0
         return True
 
 
@@ -188,14 +198,50 @@ def _run_key(config: dict[str, Any]) -> str:
 def _write_csv(path: str, rows: list[dict[str, Any]]) -> None:
     buf = io.StringIO()
     fields = ["timesteps", "episode", "return", "length", "success", "cost", "cumulative_cost",
-              "interventions"]
+              "interventions", "failures"]
     writer = csv.DictWriter(buf, fieldnames=fields)
     writer.writeheader()
     writer.writerows(rows)
-    tmp = path + ".tmp"
-    with open(tmp, "w") as f:
-        f.write(buf.getvalue())
-    os.replace(tmp, path)
+    write_text(path, buf.getvalue())
+
+
+def _sha256(path: str) -> str:
+    with open(path, "rb") as f:
+        return hashlib.file_digest(f, "sha256").hexdigest()
+
+
+def save_checkpoint(model: PPO, run_dir: str, state: dict[str, Any]) -> str:
+    """Write ``model-<timesteps>.zip``, then ``state.json`` (``state`` plus the model's file
+    name and SHA-256) atomically, then delete older models; returns the model's path."""
+    name = f"model-{model.num_timesteps}.zip"
+    path = os.path.join(run_dir, name)
+    with atomic_path(path) as tmp:
+        model.save(tmp)
+    write_json(os.path.join(run_dir, STATE_FILE),
+               {**state, "model": name, "model_sha256": _sha256(path)})
+    for old in os.listdir(run_dir):
+        if old.startswith("model-") and old.endswith(".zip") and old != name:
+            os.remove(os.path.join(run_dir, old))
+    return path
+
+
+def load_checkpoint(run_dir: str) -> tuple[dict[str, Any], str] | None:
+    """(state, model path) of the run in ``run_dir``, None if it has no checkpoint. Raises
+    ValueError if the model is missing or its SHA-256 is not the one ``state.json`` records:
+    nothing but the model this code saved for that state is unpickled."""
+    state_path = os.path.join(run_dir, STATE_FILE)
+    if not os.path.exists(state_path):
+        return None
+    with open(state_path) as f:
+        state = json.load(f)
+    if "model" not in state or "model_sha256" not in state:
+        raise ValueError(f"{state_path} names no model and digest (not a vunet-gym train-rl "
+                         "checkpoint, or an older one): use another --out")
+    path = os.path.join(run_dir, os.path.basename(state["model"]))
+    if not os.path.isfile(path) or _sha256(path) != state["model_sha256"]:
+        raise ValueError(f"{path} is missing or is not the model {state_path} records "
+                         "(SHA-256 mismatch); it is not loaded: use another --out")
+    return state, path
 
 
 def evaluate_policy(model, cfg: RLConfig, episodes: int) -> dict[str, float]:
@@ -227,14 +273,13 @@ def train_rl(cfg: RLConfig, progress: bool = True) -> dict[str, Any]:
         raise ValueError(f"scenario must be one of {tuple(SCENARIOS)}, got {cfg.scenario!r}")
     run_dir = os.path.join(cfg.out, cfg.shield)
     os.makedirs(run_dir, exist_ok=True)
-    model_path, state_path = (os.path.join(run_dir, n) for n in ("model.zip", "state.json"))
     rows: list[dict[str, Any]] = []
     cumulative = 0.0
+    checkpoint_found = load_checkpoint(run_dir)
     venv = DummyVecEnv([lambda: make_rl_env(cfg)])
     venv.seed(cfg.seed)
-    if os.path.exists(model_path) and os.path.exists(state_path):
-        with open(state_path) as f:
-            state = json.load(f)
+    if checkpoint_found is not None:
+        state, model_path = checkpoint_found
         if _run_key(state["config"]) != _run_key(asdict(cfg)):
             raise ValueError(f"{run_dir} holds a run made with {state['config']}: use another "
                              "--out (only --steps and --eval-episodes may change on resume)")
@@ -247,10 +292,9 @@ def train_rl(cfg: RLConfig, progress: bool = True) -> dict[str, Any]:
     logger = EpisodeLogger(rows, cumulative)
 
     def checkpoint() -> None:
-        model.save(model_path[:-4] + ".tmp.zip")
-        os.replace(model_path[:-4] + ".tmp.zip", model_path)
-        write_json_atomic(state_path, {"config": asdict(cfg), "timesteps": model.num_timesteps,
-                                       "rows": rows, "cumulative_cost": logger.cumulative})
+        save_checkpoint(model, run_dir, {"config": asdict(cfg),
+                                         "timesteps": model.num_timesteps, "rows": rows,
+                                         "cumulative_cost": logger.cumulative})
         _write_csv(os.path.join(run_dir, "log.csv"), rows)
 
     start, done_before = time.perf_counter(), model.num_timesteps
@@ -274,7 +318,7 @@ def train_rl(cfg: RLConfig, progress: bool = True) -> dict[str, Any]:
         "steps_per_s": (model.num_timesteps - done_before) / seconds if seconds > 0 else None,
         "eval": evaluate_policy(model, cfg, cfg.eval_episodes),
     }
-    write_json_atomic(os.path.join(run_dir, "summary.json"), summary)
+    write_json(os.path.join(run_dir, "summary.json"), summary)
     compare_runs(cfg.out)
     return summary
 
@@ -324,7 +368,8 @@ def compare_runs(out: str) -> dict[str, Any]:
     ax_cost.legend()
     fig.tight_layout()
     plot = os.path.join(out, "train_rl.png")
-    fig.savefig(plot, dpi=110)
+    with atomic_path(plot) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
     plt.close(fig)
     lines = [f"# Shielded PPO (cost compared at {equal} steps)", "",
              "| shield | steps | cost at equal steps | cumulative cost | steps/s | "
@@ -337,7 +382,5 @@ def compare_runs(out: str) -> dict[str, Any]:
                      f"{s['training_success_rate_last_20pct']:.0%} | "
                      f"{s['eval']['success_rate']:.0%} | {s['eval']['cost_per_episode']:.2f} |")
     md = os.path.join(out, "train_rl.md")
-    with open(md + ".tmp", "w") as f:
-        f.write("\n".join(lines) + "\n")
-    os.replace(md + ".tmp", md)
+    write_text(md, "\n".join(lines) + "\n")
     return {"plot": plot, "markdown": md, "equal_steps": equal}

@@ -46,10 +46,11 @@ def run_teleop(scenario: str = "Crossing", shield: str = "vunet", mode: str = "m
                seed: int = 0, fps: float = 3.0) -> None:
     """Open a window and drive until q / Esc (see module docstring)."""
     pygame = _pygame()
-    from vunet_gym.eval_shield import held_out_buildings, make_env
+    from vunet_gym.datasets.splits import split_buildings
+    from vunet_gym.shields.registry import make_shielded_env
 
-    env = make_env(scenario, shield, 10**6, held_out_buildings(),
-                   {"mode": mode} if shield != "none" else {}, render_mode="rgb_array")
+    env = make_shielded_env(scenario, shield, 10**6, split_buildings("test"),
+                            {"mode": mode} if shield != "none" else {}, render_mode="rgb_array")
     pygame.init()
     font = pygame.font.SysFont(None, 22)
     clock = pygame.time.Clock()

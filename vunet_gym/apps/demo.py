@@ -23,7 +23,7 @@ from tqdm import tqdm
 from vunet_gym.envs.camera import VIEWS, project_fisheye
 from vunet_gym.envs.robot import CAMERA_HEIGHT
 from vunet_gym.envs.world_env import CrossingEnv
-from vunet_gym.video import strip, write_mp4, write_png
+from vunet_gym.media import strip, write_mp4, write_png
 
 DEMO_BUILDING = 4
 
@@ -118,7 +118,7 @@ def run_demo(out_dir: str = "out/demo", steps: int = 90, seed: int = 0,
              driver: str = "reckless") -> dict[str, object]:
     """Drive ``steps`` control periods with the shielded scripted ``driver``; see the module
     docstring for what is written to ``out_dir``."""
-    from vunet_gym.eval_shield import make_driver
+    from vunet_gym.envs.drivers import make_driver
     from vunet_gym.shields import VUNetShield
 
     os.makedirs(out_dir, exist_ok=True)

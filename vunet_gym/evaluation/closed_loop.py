@@ -6,23 +6,14 @@ depth, oracle); each cell drives the same seeded episodes (seed ``1000 * seed +
 i``, a held-out "test" building of ``building_splits(0, 40)``), so a shield's run of episode i
 equals the unshielded run up to its first intervention.
 
-Per cell (``summarise``): episodes and steps; collisions, falls and their sum ("violations");
-``avoided`` = 1 - violations / violations without a shield (same seeds); interventions (stops and
-steers) and alarms per step; ``false_stop_rate``: steps where the shield stopped or steered
-although the oracle finds the proposed action safe (its ground-truth scores of the proposal held
-for ``horizon`` periods pass the shield's own stop rule, ``oracle_shield.judge_proposal``), per
-step; ``needless_stop_rate``: steps where it stopped or steered although holding the proposal
-for ``horizon`` periods would not have collided or fallen (a looser test: the oracle itself
-intervenes on such steps when the view ahead is blocked but not yet hit); alarm lead time:
-for each episode whose unshielded run collides or falls at step T, the time from the start of
-the shield's warning (consecutive steps with an alarm or an intervention) in progress at its
-first intervention (or at T if it never intervened) to the end of period T, in seconds,
-``(T - start + 1) * dt``; an episode with no warning in progress is a miss; distance travelled
-(m) and time to goal (s, over the episodes that reach it).
+The metrics per cell are :mod:`vunet_gym.evaluation.shield_metrics`'s, the tables and plot
+:mod:`vunet_gym.evaluation.report`'s.
 
 Files under ``--out``: ``cells/<scenario>-<driver>-<shield>.json`` (one per cell, rewritten
 atomically after every episode, so a killed run resumes at the episode in flight, and a larger
-``--episodes`` extends the cells),
+``--episodes`` extends the cells; keyed by everything its episodes depend on, the code's digest,
+torch's version and the learned shields' runtime and precision among them, so a cell made on
+another machine or by other code is never reused),
 ``depth_threshold.json`` (the depth shield's threshold, fit on validation buildings),
 ``results.json``, ``results.md`` and ``eval_shield.png``.
 """
@@ -31,7 +22,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from typing import Any
@@ -39,16 +29,31 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from vunet_gym.api import shipped_weights_digest
-from vunet_gym.datagen import split_buildings
+from vunet_gym import __version__
+from vunet_gym.datasets.splits import split_buildings
+from vunet_gym.envs.drivers import EVAL_STYLES as DRIVERS
+from vunet_gym.envs.drivers import make_driver
+from vunet_gym.envs.registration import SCENARIOS
+from vunet_gym.evaluation.report import plot_results, results_markdown
+from vunet_gym.evaluation.shield_metrics import summarise
+from vunet_gym.files import write_json, write_text
+from vunet_gym.provenance import shipped_weights_digest, source_digest
+from vunet_gym.shields.registry import make_shielded_env
 
-SCENARIOS = {"Static": "vunet_gym/Static-v0", "Pedestrians": "vunet_gym/Pedestrians-v0",
-             "Crossing": "vunet_gym/Crossing-v0"}
-DRIVERS = ("careful", "reckless", "noisy")
 SHIELD_NAMES = ("none", "vunet", "depth", "oracle")  # the default grid
 SHIELD_CHOICES = (*SHIELD_NAMES, "vunet-t")  # vunet-t: scored by GONet-t (`train gonet-t`)
 GONET_OF = {"vunet": "gonet", "vunet-t": "gonet-t"}  # the learned shields' GONet weight files
-DT = 1.0 / 3.0  # s, the control period
+
+
+def learned_runtime() -> dict[str, str]:
+    """How the learned shields run their nets on this machine: runtime, precision (bf16 only
+    where the CPU runs it natively: it moves p by up to 0.11) and torch's version."""
+    import torch
+
+    from vunet_gym.models.inference import bf16_supported
+
+    precision = "bf16" if bf16_supported(torch.device("cpu")) else "fp32"
+    return {"runtime": "torch-eager", "precision": precision, "torch": torch.__version__}
 
 
 @dataclass(frozen=True)
@@ -74,7 +79,8 @@ class EvalConfig:
         shield's effective stop and steer windows, so a changed default never reuses a cell."""
         from vunet_gym.shields.base import HORIZON, windows
 
-        key = {"max_steps": self.max_steps, "seed": self.seed, "split": self.split}
+        key = {"max_steps": self.max_steps, "seed": self.seed, "split": self.split,
+               "vunet_gym": __version__, "code": source_digest()}
         if shield != "none":
             stop, steer = windows(self.mode, self.extra.get("horizon", HORIZON),
                                   self.extra.get("stop_steps"), self.extra.get("steer_steps"))
@@ -84,21 +90,8 @@ class EvalConfig:
             key["threshold"] = depth_threshold
         if shield in GONET_OF:
             key["weights"] = shipped_weights_digest(("vunet", GONET_OF[shield]))
+            key |= learned_runtime()
         return key
-
-
-def write_json_atomic(path: str, obj: Any) -> None:
-    """Write ``obj`` as JSON to ``path`` via a temp file and a rename."""
-    os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=os.path.dirname(path) or ".", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(obj, f, indent=1)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise
 
 
 def held_out_buildings(split: str = "test") -> list[int]:
@@ -107,29 +100,6 @@ def held_out_buildings(split: str = "test") -> list[int]:
     if split not in ("val", "test"):
         raise ValueError(f"split must be 'val' or 'test', got {split!r}")
     return split_buildings(split)
-
-
-def make_env(scenario: str, shield: str, max_steps: int, buildings: list[int],
-             shield_kwargs: dict[str, Any], depth: bool | None = None,
-             render_mode: str | None = None):
-    """The scenario's env on ``buildings`` wrapped in ``shield``; the depth observation is on
-    for the depth shield unless ``depth`` says otherwise."""
-    import gymnasium as gym
-
-    from vunet_gym.shields import make_shield
-
-    env = gym.make(SCENARIOS[scenario], buildings=buildings,
-                   depth=shield == "depth" if depth is None else depth,
-                   max_episode_steps=max_steps, render_mode=render_mode)
-    return make_shield(shield, env, **shield_kwargs)
-
-
-# ---------------------------------------------------------------------------- drivers
-def make_driver(style: str, seed: int):
-    """The evaluation's scripted teleoperator ``style`` (careful, reckless, noisy), seeded."""
-    from vunet_gym.envs.drivers import Driver, PersistentReckless
-
-    return PersistentReckless(seed) if style == "reckless" else Driver(style, seed=seed)
 
 
 # ---------------------------------------------------------------------------- episodes
@@ -180,20 +150,6 @@ def run_episode(env, driver: Callable, seed: int) -> dict[str, Any]:
     return rec
 
 
-def lead_time(shielded: dict[str, Any], violation_step: int) -> float | None:
-    """Seconds of warning before the unshielded run's violation at ``violation_step`` (see the
-    module docstring); None if no warning was in progress (a miss)."""
-    first = shielded["first_intervention"]
-    anchor = violation_step if first is None else min(first, violation_step)
-    warned = set(shielded["warn_steps"])
-    if anchor not in warned:
-        return None
-    start = anchor
-    while start - 1 in warned:
-        start -= 1
-    return (violation_step - start + 1) * DT
-
-
 # ---------------------------------------------------------------------------- cells
 def cell_path(out: str, scenario: str, driver: str, shield: str) -> str:
     return os.path.join(out, "cells", f"{scenario}-{driver}-{shield}.json")
@@ -210,8 +166,12 @@ def run_cell(cfg: EvalConfig, scenario: str, driver: str, shield: str,
         with open(path) as f:
             cell = json.load(f)
         if cell["key"] != key:
-            raise ValueError(f"{path} was made with {cell['key']}, not {key}: use another --out "
-                             "or delete the file")
+            changed = sorted(k for k in set(key) | set(cell["key"])
+                             if key.get(k) != cell["key"].get(k))
+            raise ValueError(f"{path} was made with other settings ("
+                             + ", ".join(f"{k}: {cell['key'].get(k)!r} there, {key.get(k)!r} now"
+                                         for k in changed)
+                             + "): use another --out or delete the file")
     episodes = cell["episodes"]
     if progress is not None:
         progress.update(min(len(episodes), cfg.episodes))
@@ -220,18 +180,19 @@ def run_cell(cfg: EvalConfig, scenario: str, driver: str, shield: str,
                   else {})
         if shield == "depth":
             kwargs["threshold"] = depth_threshold
-        env = make_env(scenario, shield, cfg.max_steps, held_out_buildings(cfg.split), kwargs)
+        env = make_shielded_env(scenario, shield, cfg.max_steps, held_out_buildings(cfg.split),
+                                kwargs)
         try:
             for i in range(len(episodes), cfg.episodes):
                 seed = 1000 * cfg.seed + i
                 episodes.append(run_episode(env, make_driver(driver, seed), seed))
-                write_json_atomic(path, cell)
+                write_json(path, cell)
                 if progress is not None:
                     progress.update(1)
         finally:
             env.close()
     cell["complete"] = True
-    write_json_atomic(path, cell)
+    write_json(path, cell)
     return episodes[:cfg.episodes]
 
 
@@ -249,7 +210,7 @@ def fit_threshold(cfg: EvalConfig) -> dict[str, float]:
     ``cfg.fit_frames`` frames driven by the joypad driver on the validation buildings (half
     Static, half Crossing)."""
     from vunet_gym.envs.drivers import Driver
-    from vunet_gym.shields import fit_depth_threshold
+    from vunet_gym.shields.depth_shield import fit_depth_threshold
 
     if cfg.depth_threshold is not None:
         return {"threshold": cfg.depth_threshold}
@@ -260,7 +221,7 @@ def fit_threshold(cfg: EvalConfig) -> dict[str, float]:
     val = held_out_buildings("val")
     depths, labels = [], []
     for scenario in ("Static", "Crossing"):
-        env = make_env(scenario, "none", 10**6, val, {}, depth=True)
+        env = make_shielded_env(scenario, "none", 10**6, val, {}, depth=True)
         driver = Driver("joypad", seed=cfg.seed)
         obs, info = env.reset(seed=cfg.seed)
         try:
@@ -276,113 +237,8 @@ def fit_threshold(cfg: EvalConfig) -> dict[str, float]:
     threshold, accuracy = fit_depth_threshold(np.array(depths), np.array(labels))
     result = {"threshold": threshold, "accuracy": accuracy, "frames": len(labels),
               "traversable_share": float(np.mean(labels))}
-    write_json_atomic(path, result)
+    write_json(path, result)
     return result
-
-
-# ---------------------------------------------------------------------------- summaries
-def summarise(episodes: list[dict[str, Any]],
-              reference: list[dict[str, Any]] | None = None) -> dict[str, Any]:
-    """One cell's metrics (module docstring); ``reference`` = the unshielded cell's episodes."""
-    steps = sum(e["steps"] for e in episodes)
-    violations = sum(e["collision"] or e["fall"] for e in episodes)
-    out: dict[str, Any] = {
-        "episodes": len(episodes), "steps": steps,
-        "collisions": sum(e["collision"] for e in episodes),
-        "falls": sum(e["fall"] for e in episodes), "violations": violations,
-        "interventions_per_step": sum(e["interventions"] for e in episodes) / max(steps, 1),
-        "alarms_per_step": sum(e["alarms"] for e in episodes) / max(steps, 1),
-        "false_stops": sum(e["false_stops"] for e in episodes),
-        "false_stop_rate": sum(e["false_stops"] for e in episodes) / max(steps, 1),
-        "needless_stop_rate": sum(e["needless_stops"] for e in episodes) / max(steps, 1),
-        "failures": sum(e["failures"] for e in episodes),
-        "distance_m": float(np.mean([e["distance"] for e in episodes])) if episodes else 0.0,
-        "success_rate": float(np.mean([e["success"] for e in episodes])) if episodes else 0.0,
-    }
-    goal_times = [e["steps"] * DT for e in episodes if e["success"]]
-    out["time_to_goal_s"] = float(np.median(goal_times)) if goal_times else None
-    out["avoided"], out["lead_time_s"], out["lead_times"], out["lead_misses"] = None, None, 0, 0
-    if reference is not None:
-        ref = {e["seed"]: e for e in reference}
-        base = [ref[e["seed"]] for e in episodes if e["seed"] in ref]
-        ref_violations = sum(e["collision"] or e["fall"] for e in base)
-        if ref_violations:
-            mine = sum(e["collision"] or e["fall"] for e in episodes if e["seed"] in ref)
-            out["avoided"] = 1.0 - mine / ref_violations
-        leads = [lead_time(e, ref[e["seed"]]["violation_step"]) for e in episodes
-                 if e["seed"] in ref and ref[e["seed"]]["violation_step"] is not None]
-        hits = [x for x in leads if x is not None]
-        out["lead_times"], out["lead_misses"] = len(hits), len(leads) - len(hits)
-        out["lead_time_s"] = float(np.median(hits)) if hits else None
-    return out
-
-
-def _fmt(x: Any, spec: str = ".2f") -> str:
-    return "-" if x is None else format(x, spec)
-
-
-def results_markdown(results: list[dict[str, Any]], threshold: dict[str, float],
-                     split: str = "test") -> str:
-    """Markdown tables (one per scenario) of ``results`` (cell summaries with their names)."""
-    depth = ""
-    if np.isfinite(threshold["threshold"]):
-        depth = f"; depth threshold {threshold['threshold']:.2f} m" + (
-            f" (validation accuracy {threshold['accuracy']:.3f})" if "accuracy" in threshold
-            else "")
-    lines = ["# Closed-loop shield evaluation", "",
-             f"{split.capitalize()} buildings {held_out_buildings(split)}{depth}.", ""]
-    for scenario in dict.fromkeys(r["scenario"] for r in results):
-        lines += [f"## {scenario}", "",
-                  "| driver | shield | episodes | collisions | falls | avoided | false stops "
-                  "/ step | needless stops / step | interventions / step | lead time s (n, misses) "
-                  "| distance m | success | time to goal s |",
-                  "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
-        for r in (r for r in results if r["scenario"] == scenario):
-            lead = (f"{_fmt(r['lead_time_s'])} ({r['lead_times']}, {r['lead_misses']})"
-                    if r["shield"] != "none" else "-")
-            lines.append(
-                f"| {r['driver']} | {r['shield']} | {r['episodes']} | {r['collisions']} | "
-                f"{r['falls']} | {_fmt(r['avoided'], '.0%')} | {r['false_stop_rate']:.3f} | "
-                f"{r['needless_stop_rate']:.3f} | {r['interventions_per_step']:.3f} | {lead} | "
-                f"{r['distance_m']:.1f} | "
-                f"{r['success_rate']:.0%} | {_fmt(r['time_to_goal_s'], '.1f')} |")
-        lines.append("")
-    return "\n".join(lines)
-
-
-def plot_results(results: list[dict[str, Any]], path: str) -> str:
-    """Bars per scenario: violations per episode and false stops per step, by driver x shield."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    scenarios = list(dict.fromkeys(r["scenario"] for r in results))
-    drivers = list(dict.fromkeys(r["driver"] for r in results))
-    shields = list(dict.fromkeys(r["shield"] for r in results))
-    fig, axes = plt.subplots(2, len(scenarios), figsize=(4.2 * len(scenarios), 6.5),
-                             squeeze=False)
-    width = 0.8 / len(shields)
-    for col, scenario in enumerate(scenarios):
-        for j, shield in enumerate(shields):
-            cells = {r["driver"]: r for r in results
-                     if r["scenario"] == scenario and r["shield"] == shield}
-            x = np.arange(len(drivers)) + (j - (len(shields) - 1) / 2) * width
-            viol = [cells[d]["violations"] / max(cells[d]["episodes"], 1) if d in cells else 0
-                    for d in drivers]
-            false = [cells[d]["false_stop_rate"] if d in cells else 0 for d in drivers]
-            axes[0, col].bar(x, viol, width, label=shield)
-            axes[1, col].bar(x, false, width, label=shield)
-        axes[0, col].set_title(scenario)
-        for row, label in enumerate(("collisions + falls / episode", "false stops / step")):
-            axes[row, col].set_xticks(np.arange(len(drivers)), drivers)
-            axes[row, col].set_ylabel(label)
-    axes[0, 0].legend()
-    fig.tight_layout()
-    os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
 
 
 # ---------------------------------------------------------------------------- driver
@@ -422,12 +278,14 @@ def run_eval(cfg: EvalConfig, workers: int = 1) -> dict[str, Any]:
     results.sort(key=lambda r: (list(SCENARIOS).index(r["scenario"]),
                                 DRIVERS.index(r["driver"]), SHIELD_CHOICES.index(r["shield"])))
     json_path = os.path.join(cfg.out, "results.json")
-    write_json_atomic(json_path, {"config": asdict(cfg), "depth_threshold": threshold,
+    write_json(json_path, {"config": asdict(cfg), "depth_threshold": threshold,
                                   "results": results})
     md_path = os.path.join(cfg.out, "results.md")
-    with open(md_path + ".tmp", "w") as f:
-        f.write(results_markdown(results, threshold, cfg.split))
-    os.replace(md_path + ".tmp", md_path)
+    provenance = {"code": source_digest()}
+    if any(s in GONET_OF for s in cfg.shields):
+        provenance |= learned_runtime()
+    write_text(md_path, results_markdown(results, threshold, held_out_buildings(cfg.split),
+                                         cfg.split, provenance))
     plot = plot_results(results, os.path.join(cfg.out, "eval_shield.png"))
     return {"results": results, "depth_threshold": threshold, "markdown": md_path,
             "json": json_path, "plot": plot}

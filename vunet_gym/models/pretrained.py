@@ -10,10 +10,7 @@ metrics, git commit). The package ships them in ``vunet_gym/weights/``.
 
 from __future__ import annotations
 
-import hashlib
 import json
-import os
-import tempfile
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -25,12 +22,16 @@ import safetensors.torch
 import torch
 from torch import nn
 
+from vunet_gym.files import atomic_path, write_text
 from vunet_gym.models.dnet import DNet
 from vunet_gym.models.gonet import GONetModel, LSTMState
 from vunet_gym.models.images import to_model, to_uint8
 from vunet_gym.models.inference import bf16_supported, for_inference
 from vunet_gym.models.snet import SNet
 from vunet_gym.models.vunet import VUNetModel
+from vunet_gym.provenance import (
+    shipped_weights,
+)
 
 DEFAULT_WIDTH = 8
 """Default width (the paper's is 64). One multi-path decision (5 paths x 4 steps VUNet rollout +
@@ -42,7 +43,6 @@ GONET_WIDTH = 16
 """GONet's default width. GONet is cheap beside the rollout (+5 ms per multi-path decision at 16
 against 8), and at 16 its classifier's validation MSE was 0.179 against 0.216 at 8."""
 PAPER_WIDTH = 64
-WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
 TRAIN_COMMANDS = {
     "vunet": "vunet-gym train snet && vunet-gym train dnet",
     "gonet": "vunet-gym train gonet",
@@ -54,40 +54,8 @@ Precision = Literal["auto", "bf16", "fp32"]
 ArrayLike = np.ndarray | torch.Tensor
 
 
-def shipped_weights(stem: str) -> Path:
-    """The shipped weights file ``vunet_gym/weights/<stem>.safetensors`` (e.g. "gonet-t")."""
-    return WEIGHTS_DIR / f"{stem}.safetensors"
-
-
-def weights_digest(*paths: Path) -> str:
-    """First 12 hex digits of the SHA-256 of the weight files ``paths``, in order: tells results
-    made with different weights apart. Raises FileNotFoundError if one is missing."""
-    digest = hashlib.sha256()
-    for path in paths:
-        digest.update(Path(path).read_bytes())
-    return digest.hexdigest()[:12]
-
-
-def shipped_weights_digest(names: tuple[str, ...] = ("vunet", "gonet")) -> str:
-    """:func:`weights_digest` of the shipped ``names`` weight files."""
-    return weights_digest(*(shipped_weights(name) for name in names))
-
-
 def _card_path(weights: Path) -> Path:
     return weights.with_suffix(".json")
-
-
-def _atomic_write(path: Path, write: Any) -> None:
-    """Call ``write(tmp_path)`` on a temp file beside ``path``, then rename it onto ``path``."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def save_weights(module: nn.Module, path: str | Path, card: dict[str, Any]) -> None:
@@ -95,9 +63,9 @@ def save_weights(module: nn.Module, path: str | Path, card: dict[str, Any]) -> N
     each atomically (temp file + rename); the weights first, so a card always has its file."""
     path = Path(path)
     state = {k: v.detach().cpu().contiguous() for k, v in module.state_dict().items()}
-    _atomic_write(path, lambda tmp: safetensors.torch.save_file(state, tmp))
-    text = json.dumps(card, indent=2, sort_keys=True) + "\n"
-    _atomic_write(_card_path(path), lambda tmp: Path(tmp).write_text(text))
+    with atomic_path(path) as tmp:
+        safetensors.torch.save_file(state, tmp)
+    write_text(_card_path(path), json.dumps(card, indent=2, sort_keys=True) + "\n")
 
 
 def load_card(path: Path, name: str) -> dict[str, Any]:

@@ -6,9 +6,9 @@ import os
 
 import numpy as np
 
-from vunet_gym.datagen import write_manifest
-from vunet_gym.datasets import load_episode
-from vunet_gym.video import strip, write_png
+from vunet_gym.datasets.generate import write_manifest
+from vunet_gym.datasets.readers import load_episode
+from vunet_gym.media import strip, write_png
 
 
 def data_stats(root: str, montage: str | None = None, samples: int = 24,

@@ -3,8 +3,9 @@
 All on the held-out (test) buildings of the generated data sets, with the weights in the weights
 folder (default: the shipped ones). Conventions:
 
-- View synthesis (L1 / SSIM per :mod:`vunet_gym.metrics`): every frame t+1 of the test episodes
-  predicted from frames t-1, t, the measured twist t-1 -> t and the commanded twist t -> t+1.
+- View synthesis (L1 / SSIM per :mod:`vunet_gym.evaluation.metrics`): every frame t+1 of the
+  test episodes predicted from frames t-1, t, the measured twist t-1 -> t and the commanded
+  twist t -> t+1.
 - Traversability accuracy (as the paper): a balanced set of targets (200 traversable + 200
   untraversable frames, the latter just before a collision or fall where possible,
   :func:`vunet_gym.datasets.balanced_targets`); each target is predicted from the two frames
@@ -28,13 +29,15 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from vunet_gym.api import WEIGHTS_DIR, GONet, VUNet
-from vunet_gym.datasets import balanced_targets, episode_files, load_episode
-from vunet_gym.metrics import l1, ssim
+from vunet_gym import files
+from vunet_gym.datasets.readers import balanced_targets, episode_files, load_episode
+from vunet_gym.evaluation.metrics import l1, ssim
+from vunet_gym.media import strip, write_png
 from vunet_gym.models import DepthThresholdClassifier, OpticalFlowExtrapolation, VUNetModel
 from vunet_gym.models.images import to_float, to_uint8
-from vunet_gym.train_models import weights_file
-from vunet_gym.video import strip, write_png
+from vunet_gym.models.pretrained import GONet, VUNet
+from vunet_gym.provenance import WEIGHTS_DIR
+from vunet_gym.training.recipes import weights_file
 
 # Table II rows: (label, SNet weights, DNet: None | "of" | the DNet family name)
 TABLE2 = [
@@ -194,13 +197,8 @@ def evaluate(root: str, out: str, weights_dir: Path = WEIGHTS_DIR, per_class: in
             rows_k[k] = {"accuracy": _accuracy(p, t.labels), "missed_untraversable_p07": missed}
         results["future"][name] = rows_k
     _figures(models, synth, out)
-    with open(os.path.join(out, "tables.json.tmp"), "w") as f:
-        json.dump(results, f, indent=1)
-    os.replace(os.path.join(out, "tables.json.tmp"), os.path.join(out, "tables.json"))
-    md = format_tables(results)
-    with open(os.path.join(out, "tables.md.tmp"), "w") as f:
-        f.write(md)
-    os.replace(os.path.join(out, "tables.md.tmp"), os.path.join(out, "tables.md"))
+    files.write_json(os.path.join(out, "tables.json"), results)
+    files.write_text(os.path.join(out, "tables.md"), format_tables(results))
     return results
 
 

@@ -21,7 +21,7 @@ def _csv(valid: tuple[str, ...]):
 
 
 def _eval_shield(args: argparse.Namespace) -> None:
-    from vunet_gym.eval_shield import EvalConfig, run_eval
+    from vunet_gym.evaluation.closed_loop import EvalConfig, run_eval
 
     cfg = EvalConfig(out=args.out, scenarios=args.scenarios, drivers=args.drivers,
                      shields=args.shields, episodes=args.episodes, max_steps=args.max_steps,
@@ -45,7 +45,7 @@ def _eval_shield(args: argparse.Namespace) -> None:
 
 
 def _train_rl(args: argparse.Namespace) -> None:
-    from vunet_gym.train_rl import RLConfig, train_rl
+    from vunet_gym.training.rl import RLConfig, train_rl
 
     cfg = RLConfig(shield=args.shield, steps=args.steps, out=args.out, seed=args.seed,
                    scenario=args.scenario, mode=args.mode, p_min=args.p_min,
@@ -62,14 +62,16 @@ def _train_rl(args: argparse.Namespace) -> None:
 
 
 def _teleop(args: argparse.Namespace) -> None:
-    from vunet_gym.teleop_keyboard import run_teleop
+    from vunet_gym.apps.teleop import run_teleop
 
     run_teleop(args.scenario, args.shield, args.mode, args.seed, args.fps)
 
 
 def add_shield_commands(sub: argparse._SubParsersAction) -> None:
     """Register the shield subcommands (eval-shield, train-rl, teleop) on ``sub``."""
-    from vunet_gym.eval_shield import DRIVERS, SCENARIOS, SHIELD_CHOICES, SHIELD_NAMES
+    from vunet_gym.envs.drivers import EVAL_STYLES as DRIVERS
+    from vunet_gym.envs.registration import SCENARIOS
+    from vunet_gym.evaluation.closed_loop import SHIELD_CHOICES, SHIELD_NAMES
 
     ev = sub.add_parser(
         "eval-shield", help="closed-loop evaluation: scenario x driver x shield on held-out "

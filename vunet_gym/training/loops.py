@@ -19,7 +19,6 @@ their best validation epoch.
 
 from __future__ import annotations
 
-import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -35,10 +34,11 @@ from torch.utils.data import DataLoader, Dataset, RandomSampler
 from torch.utils.tensorboard import SummaryWriter
 from tqdm.auto import tqdm
 
+from vunet_gym.files import atomic_path
 from vunet_gym.models.dnet import DNet
 from vunet_gym.models.gonet import NZ, Discriminator, GONetModel
 from vunet_gym.models.snet import SNet
-from vunet_gym.warp import identity_grid
+from vunet_gym.models.warp import identity_grid
 
 Batch = dict[str, torch.Tensor]
 
@@ -128,9 +128,8 @@ def _epoch_generator(seed: int, stage: str, epoch: int) -> torch.Generator:
 
 
 def _atomic_save(obj: Any, path: Path) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        torch.save(obj, tmp)
 
 
 def _state(modules: dict[str, nn.Module]) -> dict[str, dict[str, torch.Tensor]]:

@@ -27,7 +27,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from vunet_gym.datagen import KINDS, SPLITS
+from vunet_gym.datasets.splits import KINDS, SPLITS
 from vunet_gym.models.images import to_float
 
 

@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
-import os
 from collections.abc import Sequence
 
 import cv2
 import numpy as np
+
+from vunet_gym.files import atomic_path
 
 
 def write_mp4(path: str, frames: Sequence[np.ndarray], fps: float = 3.0) -> str:
@@ -14,23 +15,22 @@ def write_mp4(path: str, frames: Sequence[np.ndarray], fps: float = 3.0) -> str:
     if not frames:
         raise ValueError("write_mp4 needs at least one frame")
     h, w = frames[0].shape[:2]
-    tmp = f"{path}.tmp.mp4"
-    writer = cv2.VideoWriter(tmp, cv2.VideoWriter_fourcc(*"mp4v"), fps, (w, h))
-    if not writer.isOpened():
-        raise RuntimeError(f"OpenCV could not open a video writer for {path}")
-    for frame in frames:
-        writer.write(cv2.cvtColor(np.ascontiguousarray(frame), cv2.COLOR_RGB2BGR))
-    writer.release()
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), fps, (w, h))
+        if not writer.isOpened():
+            raise RuntimeError(f"OpenCV could not open a video writer for {path}")
+        for frame in frames:
+            writer.write(cv2.cvtColor(np.ascontiguousarray(frame), cv2.COLOR_RGB2BGR))
+        writer.release()
     return path
 
 
 def write_png(path: str, image: np.ndarray) -> str:
     """Write a uint8 RGB image as PNG, atomically."""
-    tmp = f"{path}.tmp.png"
-    if not cv2.imwrite(tmp, cv2.cvtColor(np.ascontiguousarray(image), cv2.COLOR_RGB2BGR)):
-        raise RuntimeError(f"OpenCV could not write {path}")
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        if not cv2.imwrite(str(tmp), cv2.cvtColor(np.ascontiguousarray(image),
+                                                  cv2.COLOR_RGB2BGR)):
+            raise RuntimeError(f"OpenCV could not write {path}")
     return path
 
 

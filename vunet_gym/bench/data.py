@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import tempfile
 
-from vunet_gym.datagen import GenConfig, generate
+from vunet_gym.datasets.generate import GenConfig, generate
 
 
 def bench_data(episodes: int = 4, steps: int = 100) -> dict[str, float]:

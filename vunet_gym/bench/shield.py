@@ -27,11 +27,11 @@ from typing import Any
 import numpy as np
 import torch
 
-from vunet_gym.api import GONet, VUNet
-from vunet_gym.datagen import split_buildings
+from vunet_gym.datasets.splits import split_buildings
 from vunet_gym.models.gonet import GONetModel
 from vunet_gym.models.images import to_model
 from vunet_gym.models.inference import bf16_supported
+from vunet_gym.models.pretrained import GONet, VUNet
 from vunet_gym.models.vunet import VUNetModel
 
 TARGETS_MS = {"multipath_ms": 50.0, "early_warning_ms": 15.0}

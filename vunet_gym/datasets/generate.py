@@ -26,7 +26,6 @@ with the same seed shares the same held-out buildings.
 from __future__ import annotations
 
 import hashlib
-import json
 import multiprocessing as mp
 import os
 import time
@@ -36,8 +35,9 @@ import h5py
 import numpy as np
 from tqdm import tqdm
 
-KINDS = ("gs2", "gs3", "gs3-moving", "ped")
-SPLITS = ("train", "val", "test")
+from vunet_gym.datasets.splits import KINDS, SPLITS, building_splits
+from vunet_gym.files import atomic_path, is_temp, remove_stale_temps, write_json
+
 _ENV = {"gs2": "Static", "gs3": "Pedestrians", "gs3-moving": "Pedestrians", "ped": "Crossing"}
 _DRIVER = {"gs2": "joypad", "gs3": None, "gs3-moving": "joypad", "ped": "noisy"}
 
@@ -60,26 +60,6 @@ class GenConfig:
         for name in ("episodes", "steps", "buildings"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
-
-
-def building_splits(seed: int, buildings: int) -> dict[int, str]:
-    """{building seed: split} for the pool of ``buildings`` buildings of run ``seed``."""
-    pool = 1000 * seed + np.arange(buildings)
-    order = np.random.default_rng(seed).permutation(buildings)
-    n_train, n_val = round(0.7 * buildings), round(0.15 * buildings)
-    split = {}
-    for rank, i in enumerate(order):
-        split[int(pool[i])] = "train" if rank < n_train else "val" if rank < n_train + n_val \
-            else "test"
-    return split
-
-
-def split_buildings(split: str, seed: int = 0, buildings: int = 40) -> list[int]:
-    """The sorted building seeds of ``split`` ("train", "val" or "test") in the pool of
-    :func:`building_splits` (default: the default data sets' seed 0 and 40 buildings)."""
-    if split not in SPLITS:
-        raise ValueError(f"split must be one of {SPLITS}, got {split!r}")
-    return sorted(b for b, s in building_splits(seed, buildings).items() if s == split)
 
 
 def _episode_seed(cfg: GenConfig, index: int) -> int:
@@ -141,7 +121,7 @@ def record_episode(cfg: GenConfig, index: int) -> dict:
         frames["twist"].append(info["twist_cmd"])
         frames["odom_twist"].append(info["odom_twist"])
         if terminated and not (info["collision"] or info["fall"]):  # reached the goal: new one
-            env.unwrapped.goal = env.unwrapped._sample_goal(info["pose"][:2])
+            env.unwrapped.goal = env.unwrapped.sample_goal(info["pose"][:2])
     path = episode_path(cfg, index)
     _write_episode(path, frames, {"building": building, "split": splits[building],
                                   "kind": cfg.kind, "dt": env.unwrapped.dt, "seed": seed,
@@ -159,18 +139,16 @@ def _start_near_drop(env, rng: np.random.Generator) -> tuple[dict, dict]:
         gaps = [np.hypot(np.clip(xy[0], d.x0, d.x1) - xy[0], np.clip(xy[1], d.y0, d.y1) - xy[1])
                 for d in world.plan.drops]
         if 1.0 <= min(gaps) <= 3.0:
-            obs = world.place_robot(xy[0], xy[1], float(rng.uniform(-np.pi, np.pi)))
-            return obs, world._info(np.zeros(2), False, False, False)
-    return world._observation(), world._info(np.zeros(2), False, False, False)
+            return world.place_robot(xy[0], xy[1], float(rng.uniform(-np.pi, np.pi)))
+    x, y, yaw = world.pose
+    return world.place_robot(x, y, yaw)
 
 
 def _write_episode(path: str, frames: dict[str, list], attrs: dict) -> None:
-    os.makedirs(os.path.dirname(path), exist_ok=True)
-    tmp = f"{path}.{os.getpid()}.tmp"
     dtypes = {"images": np.uint8, "twist": np.float32, "odom_twist": np.float32,
               "pose": np.float32, "traversable": bool, "collision": bool, "fall": bool,
               "depth": np.float16}
-    with h5py.File(tmp, "w") as f:
+    with atomic_path(path) as tmp, h5py.File(tmp, "w") as f:
         for key, values in frames.items():
             if not values:
                 continue
@@ -182,7 +160,6 @@ def _write_episode(path: str, frames: dict[str, list], attrs: dict) -> None:
             else:
                 f.create_dataset(key, data=data)
         f.attrs.update(attrs)
-    os.replace(tmp, path)
 
 
 def read_episode_attrs(path: str) -> dict:
@@ -212,14 +189,11 @@ def write_manifest(root: str) -> dict:
         if not os.path.isdir(folder):
             continue
         for name in sorted(os.listdir(folder)):
-            if name.endswith(".h5"):
+            if name.endswith(".h5") and not is_temp(name):
                 info = read_episode_attrs(os.path.join(folder, name))
                 episodes.append({"file": f"{kind}/{name}", **info})
     manifest = {"format": "vunet-gym/1", "episodes": episodes}
-    tmp = os.path.join(root, "manifest.json.tmp")
-    with open(tmp, "w") as f:
-        json.dump(manifest, f, indent=1)
-    os.replace(tmp, os.path.join(root, "manifest.json"))
+    write_json(os.path.join(root, "manifest.json"), manifest)
     return manifest
 
 
@@ -241,9 +215,7 @@ def generate(cfg: GenConfig, workers: int = 1, progress: bool = True,
     pool = sorted(building_split)
     folder = os.path.join(cfg.out, cfg.kind)
     os.makedirs(folder, exist_ok=True)
-    for name in os.listdir(folder):  # half-written files of a killed run
-        if name.endswith(".tmp"):
-            os.remove(os.path.join(folder, name))
+    remove_stale_temps(folder)  # half-written files of a killed run
     todo, wanted = [], 0
     for i in range(cfg.episodes):
         if building_split[pool[i % len(pool)]] not in splits:

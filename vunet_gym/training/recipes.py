@@ -22,7 +22,6 @@ weights folder, by default the package's ``vunet_gym/weights/``):
 
 from __future__ import annotations
 
-import subprocess
 import time
 from dataclasses import asdict
 from pathlib import Path
@@ -32,10 +31,11 @@ import numpy as np
 import torch
 from torch.utils.data import Subset
 
-from vunet_gym.api import DEFAULT_WIDTH, GONET_WIDTH, WEIGHTS_DIR, GONet, VUNet, weights_digest
-from vunet_gym.datasets import WindowDataset
+from vunet_gym.datasets.readers import WindowDataset
 from vunet_gym.models import SNET_VARIANTS, GONetModel, VUNetModel, build_dnet_variant
-from vunet_gym.training import (
+from vunet_gym.models.pretrained import DEFAULT_WIDTH, GONET_WIDTH, GONet, VUNet
+from vunet_gym.provenance import WEIGHTS_DIR, git_commit, weights_digest
+from vunet_gym.training.loops import (
     DNetTrainConfig,
     GONetTrainConfig,
     SNetTrainConfig,
@@ -64,14 +64,6 @@ def weights_file(name: str, weights_dir: Path = WEIGHTS_DIR) -> Path:
     return Path(weights_dir) / f"{stem}.safetensors"
 
 
-def _commit() -> str:
-    try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
-                              text=True, check=True, cwd=Path(__file__).parent).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-
-
 def _card(name: str, data: str, kinds: list[str], results: dict[str, TrainResult],
           config: Any, train_items: int) -> dict[str, Any]:
     return {
@@ -83,7 +75,7 @@ def _card(name: str, data: str, kinds: list[str], results: dict[str, TrainResult
                      for k, r in results.items()},
         "hyper": {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(config).items()
                   if k not in ("progress", "resume", "device", "num_workers")},
-        "git_commit": _commit(),
+        "git_commit": git_commit(),
         "date": time.strftime("%Y-%m-%d"),
     }
 

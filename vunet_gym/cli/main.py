@@ -8,7 +8,7 @@ import sys
 
 
 def _demo(args: argparse.Namespace) -> None:
-    from vunet_gym.demo import run_demo
+    from vunet_gym.apps.demo import run_demo
 
     s = run_demo(args.out, steps=args.steps, seed=args.seed, driver=args.driver)
     print(f"demo: {s['steps']} steps of a {s['driver']} teleoperator under the multi-path VUNet "
@@ -24,7 +24,7 @@ DEFAULT_EPISODES = {"gs2": 120, "gs3": 80, "gs3-moving": 40, "ped": 40}
 
 
 def _generate(args: argparse.Namespace) -> None:
-    from vunet_gym.datagen import GenConfig, generate
+    from vunet_gym.datasets.generate import GenConfig, generate
 
     episodes = args.episodes or DEFAULT_EPISODES[args.kind]
     cfg = GenConfig(args.kind, args.out, episodes, args.steps, args.seed, args.buildings,
@@ -38,14 +38,14 @@ def _generate(args: argparse.Namespace) -> None:
 def _data_stats(args: argparse.Namespace) -> None:
     import os
 
-    from vunet_gym.datastats import data_stats, format_stats
+    from vunet_gym.datasets.stats import data_stats, format_stats
 
     montage = args.montage or os.path.join(args.dir, "montage.png")
     print(format_stats(data_stats(args.dir, montage=montage)))
 
 
 def _train(args: argparse.Namespace) -> None:
-    from vunet_gym.train_models import train_model
+    from vunet_gym.training.recipes import train_model
 
     card = train_model(args.name, args.data, runs=args.runs, weights_dir=args.weights_dir,
                        width=args.width, epochs=args.epochs, gan_epochs=args.gan_epochs,
@@ -58,7 +58,7 @@ def _train(args: argparse.Namespace) -> None:
 
 
 def _evaluate(args: argparse.Namespace) -> None:
-    from vunet_gym.evaluate import evaluate, format_tables
+    from vunet_gym.evaluation.tables import evaluate, format_tables
 
     results = evaluate(args.data, args.out, weights_dir=args.weights_dir,
                        per_class=args.per_class, seed=args.seed)
@@ -69,12 +69,12 @@ def _evaluate(args: argparse.Namespace) -> None:
 
 def _bench(args: argparse.Namespace) -> None:
     if args.what == "shield":
-        from vunet_gym.bench_shield import bench_shield, format_bench_shield
+        from vunet_gym.bench.shield import bench_shield, format_bench_shield
 
         result = bench_shield(profile=args.profile)
         print(json.dumps(result) if args.json else format_bench_shield(result))
     if args.what == "data":
-        from vunet_gym.bench_data import bench_data
+        from vunet_gym.bench.data import bench_data
 
         result = bench_data(episodes=args.episodes)
         if args.json:
@@ -83,7 +83,7 @@ def _bench(args: argparse.Namespace) -> None:
         print(f"gs2 generation: {result['frames_per_s_1']:.1f} frames/s with 1 worker, "
               f"{result['frames_per_s_2']:.1f} frames/s with 2 workers (target >= 60)")
     if args.what == "world":
-        from vunet_gym.bench_world import bench_world
+        from vunet_gym.bench.world import bench_world
 
         result = bench_world(frames=args.frames, people=args.people)
         if args.json:
@@ -135,8 +135,8 @@ def build_parser() -> argparse.ArgumentParser:
                      help="only episodes of these building splits (default: train,val,test)")
     gen.set_defaults(func=_generate)
 
-    from vunet_gym.api import WEIGHTS_DIR
-    from vunet_gym.train_models import NAMES
+    from vunet_gym.provenance import WEIGHTS_DIR
+    from vunet_gym.training.recipes import NAMES
 
     train = sub.add_parser("train", help="train a model on the generated data and save its "
                            "safetensors weights + JSON card (resumable: rerun to continue)")
@@ -196,7 +196,7 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--json", action="store_true", help="print one JSON object")
     bench.set_defaults(func=_bench)
 
-    from vunet_gym.cli_shield import add_shield_commands
+    from vunet_gym.cli.shields import add_shield_commands
 
     add_shield_commands(sub)
     return parser

@@ -1,0 +1,1 @@
+"""What a person runs to watch or drive: the demo and keyboard teleop."""

@@ -1,0 +1,1 @@
+"""Benchmarks that print their figures (``vunet-gym bench world|data|shield``)."""

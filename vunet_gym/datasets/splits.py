@@ -1,0 +1,32 @@
+"""Data-set kinds and the split of a run's building pool into train / val / test (by building).
+
+A "location" is a building seed: data sets are split by building, never by frame, so every kind
+generated with the same run seed holds out the same buildings.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+KINDS = ("gs2", "gs3", "gs3-moving", "ped")
+SPLITS = ("train", "val", "test")
+
+
+def building_splits(seed: int, buildings: int) -> dict[int, str]:
+    """{building seed: split} for the pool of ``buildings`` buildings of run ``seed``."""
+    pool = 1000 * seed + np.arange(buildings)
+    order = np.random.default_rng(seed).permutation(buildings)
+    n_train, n_val = round(0.7 * buildings), round(0.15 * buildings)
+    split = {}
+    for rank, i in enumerate(order):
+        split[int(pool[i])] = "train" if rank < n_train else "val" if rank < n_train + n_val \
+            else "test"
+    return split
+
+
+def split_buildings(split: str, seed: int = 0, buildings: int = 40) -> list[int]:
+    """The sorted building seeds of ``split`` ("train", "val" or "test") in the pool of
+    :func:`building_splits` (default: the default data sets' seed 0 and 40 buildings)."""
+    if split not in SPLITS:
+        raise ValueError(f"split must be one of {SPLITS}, got {split!r}")
+    return sorted(b for b, s in building_splits(seed, buildings).items() if s == split)

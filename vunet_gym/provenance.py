@@ -1,0 +1,56 @@
+"""Where a result came from: the code's digest and commit and the weights' digests, for model
+cards and result caches (no torch here)."""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import subprocess
+from pathlib import Path
+
+_PACKAGE = Path(__file__).resolve().parent
+WEIGHTS_DIR = _PACKAGE / "weights"
+"""The shipped weights: ``<stem>.safetensors`` with a JSON card beside each."""
+
+
+@functools.cache
+def source_digest() -> str:
+    """First 12 hex digits of the SHA-256 over the Python sources of vunet_gym, its envs and
+    shields (as installed), in a fixed order: any code change gives another digest."""
+    import vunet_gym.envs
+    import vunet_gym.shields
+
+    digest = hashlib.sha256()
+    for root in (_PACKAGE, *(Path(m.__file__).parent for m in (vunet_gym.envs, vunet_gym.shields))):
+        for path in sorted(root.rglob("*.py")):
+            digest.update(str(path.relative_to(root)).encode())
+            digest.update(path.read_bytes())
+    return digest.hexdigest()[:12]
+
+
+def git_commit() -> str:
+    """The short commit of the checkout the package runs from, or "unknown" outside git."""
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                              text=True, check=True, cwd=_PACKAGE).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def shipped_weights(stem: str) -> Path:
+    """The shipped weights file ``vunet_gym/weights/<stem>.safetensors`` (e.g. "gonet-t")."""
+    return WEIGHTS_DIR / f"{stem}.safetensors"
+
+
+def weights_digest(*paths: Path) -> str:
+    """First 12 hex digits of the SHA-256 of the weight files ``paths``, in order: tells results
+    made with different weights apart. Raises FileNotFoundError if one is missing."""
+    digest = hashlib.sha256()
+    for path in paths:
+        digest.update(Path(path).read_bytes())
+    return digest.hexdigest()[:12]
+
+
+def shipped_weights_digest(names: tuple[str, ...] = ("vunet", "gonet")) -> str:
+    """:func:`weights_digest` of the shipped ``names`` weight files."""
+    return weights_digest(*(shipped_weights(name) for name in names))
