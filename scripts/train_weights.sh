@@ -1,21 +1,48 @@
 #!/usr/bin/env bash
-# Train every shipped model on the default data sets (bash scripts/make_data.sh first), in two
-# single-threaded lanes; GONet, on DATA_x3, with two threads (16 GAN epochs, 8 for the inverse
-# generator: about 50 min alone). Each run resumes from runs/NAME if interrupted. Shipped
-# weights were trained with Adam lr 1e-3 (the paper: 1e-4, the CLI default) to converge within
-# minutes.
+# Train every shipped model on the default data sets (bash scripts/make_data.sh first) and
+# publish them into the package's weights folder, in two single-threaded lanes; GONet, on
+# DATA_x3, with two threads (16 GAN epochs, 8 for the inverse generator: about 50 min alone).
+# Each run resumes from RUNS/NAME if interrupted (RUNS defaults to runs/). Shipped weights were
+# trained with Adam lr 1e-3 (the paper: 1e-4, the CLI default) to converge within minutes.
+# Exits non-zero, naming the lane and its log, if any training fails.
 set -euo pipefail
 data=${1:-data}
-common="--data $data --lr 1e-3 --width 8"
+runs=${RUNS:-runs}
+for needed in "$data/manifest.json" "${data}_x3/manifest.json"; do
+  if [[ ! -f $needed ]]; then
+    echo "train_weights.sh: $needed not found: run 'bash scripts/make_data.sh $data' first" >&2
+    exit 1
+  fi
+done
+mkdir -p "$runs"
+common=(--data "$data" --runs "$runs" --lr 1e-3 --width 8 --publish)
 export OMP_NUM_THREADS=1
-(
-  vunet-gym train snet $common --epochs 10
-  vunet-gym train dnet $common --epochs 12
-  vunet-gym train dnet-ed+s+m $common --epochs 3
-  for m in dnet-unet+s dnet-ed+s; do vunet-gym train "$m" $common --epochs 2; done
-) > runs/lane_a.log 2>&1 &
-(
-  OMP_NUM_THREADS=2 vunet-gym train gonet --data "${data}_x3" --lr 1e-3 --width 16 --epochs 8 --gan-epochs 16
-  for m in ed ed+gan unet unet+gan unet+s; do vunet-gym train "$m" $common --epochs 5; done
-) > runs/lane_b.log 2>&1 &
-wait
+
+lane_a() {
+  set -e
+  vunet-gym train snet "${common[@]}" --epochs 10
+  vunet-gym train dnet "${common[@]}" --epochs 12
+  vunet-gym train dnet-ed+s+m "${common[@]}" --epochs 3
+  for m in dnet-unet+s dnet-ed+s; do vunet-gym train "$m" "${common[@]}" --epochs 2; done
+}
+
+lane_b() {
+  set -e
+  OMP_NUM_THREADS=2 vunet-gym train gonet --data "${data}_x3" --runs "$runs" --lr 1e-3 \
+    --width 16 --epochs 8 --gan-epochs 16 --publish
+  for m in ed ed+gan unet unet+gan unet+s; do vunet-gym train "$m" "${common[@]}" --epochs 5; done
+}
+
+lane_a > "$runs/lane_a.log" 2>&1 & pid_a=$!
+lane_b > "$runs/lane_b.log" 2>&1 & pid_b=$!
+status=0
+for lane in a b; do
+  pid_var=pid_$lane
+  if ! wait "${!pid_var}"; then
+    echo "train_weights.sh: lane $lane failed; the end of $runs/lane_$lane.log:" >&2
+    tail -n 20 "$runs/lane_$lane.log" >&2
+    status=1
+  fi
+done
+[[ $status -eq 0 ]] && echo "train_weights.sh: every model trained and published; logs in $runs/"
+exit $status

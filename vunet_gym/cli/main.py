@@ -29,7 +29,8 @@ def _generate(args: argparse.Namespace) -> None:
     episodes = args.episodes or DEFAULT_EPISODES[args.kind]
     cfg = GenConfig(args.kind, args.out, episodes, args.steps, args.seed, args.buildings,
                     args.depth)
-    s = generate(cfg, workers=args.workers, splits=tuple(args.splits.split(",")))
+    s = generate(cfg, workers=args.workers, splits=tuple(args.splits.split(",")),
+                 overwrite=args.overwrite)
     print(f"{args.kind}: {s['generated']} episode(s) generated, {s['skipped']} already there; "
           f"{s['frames_generated']} frames in {s['seconds']:.1f} s "
           f"({s['frames_per_s']:.1f} frames/s); {s['total_episodes']} episodes under {args.out}")
@@ -45,12 +46,15 @@ def _data_stats(args: argparse.Namespace) -> None:
 
 
 def _train(args: argparse.Namespace) -> None:
-    from vunet_gym.training.recipes import train_model
+    from vunet_gym.training.recipes import default_weights_dir, train_model
 
-    card = train_model(args.name, args.data, runs=args.runs, weights_dir=args.weights_dir,
+    if args.publish and args.weights_dir is not None:
+        raise SystemExit("vunet-gym train: give --publish or --weights-dir, not both")
+    weights_dir = args.weights_dir or default_weights_dir(args.runs, args.publish)
+    card = train_model(args.name, args.data, runs=args.runs, weights_dir=weights_dir,
                        width=args.width, epochs=args.epochs, gan_epochs=args.gan_epochs,
                        batch_size=args.batch_size, max_steps_per_epoch=args.max_steps,
-                       lr=args.lr, bf16=not args.fp32, seed=args.seed)
+                       lr=args.lr, bf16=not args.fp32, seed=args.seed, restart=args.restart)
     for stage, r in card["training"].items():
         print(f"{stage}: {r['steps']} steps, {r['epochs']} epochs in {r['seconds']:.0f} s, "
               f"best validation {r['best_val']} (epoch {r['best_epoch']})")
@@ -133,6 +137,9 @@ def build_parser() -> argparse.ArgumentParser:
                      "(reruns episodes stored without it; their images come out identical)")
     gen.add_argument("--splits", default="train,val,test",
                      help="only episodes of these building splits (default: train,val,test)")
+    gen.add_argument("--overwrite", action="store_true",
+                     help="regenerate episodes made with other --steps / --buildings (without "
+                     "it such a rerun is refused and names the settings)")
     gen.set_defaults(func=_generate)
 
     from vunet_gym.provenance import WEIGHTS_DIR
@@ -146,8 +153,15 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--data", default="data", help="data set folder (default: data)")
     train.add_argument("--runs", default="runs", help="checkpoints and TensorBoard logs go in "
                        "RUNS/NAME (default: runs)")
-    train.add_argument("--weights-dir", default=WEIGHTS_DIR, type=str,
-                       help="where the weights are saved (default: the package's weights/)")
+    train.add_argument("--weights-dir", default=None, type=str,
+                       help="where the weights are saved, and where dnet / gonet-t find the "
+                       "snet / gonet they build on (default: RUNS/weights)")
+    train.add_argument("--publish", action="store_true",
+                       help="save into the package's shipped weights folder instead, replacing "
+                       f"the shipped file ({WEIGHTS_DIR})")
+    train.add_argument("--restart", action="store_true",
+                       help="start afresh instead of resuming RUNS/NAME's checkpoints (a resume "
+                       "with other settings is refused and names them)")
     train.add_argument("--width", type=int, default=None, help="first-layer channels "
                        "(default: 16 for gonet, 8 for the others; the paper: 64; gonet-t: gonet's)")
     train.add_argument("--epochs", type=int, default=10, help="epochs (default: 10)")
@@ -203,8 +217,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the command line; a bad argument or setting (ValueError, FileNotFoundError) prints
+    one line naming it and returns 2."""
     args = build_parser().parse_args(argv)
-    args.func(args)
+    try:
+        args.func(args)
+    except (ValueError, FileNotFoundError) as err:
+        print(f"vunet-gym {args.command}: error: {err}", file=sys.stderr)
+        return 2
     return 0
 
 

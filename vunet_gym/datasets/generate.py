@@ -54,6 +54,12 @@ class GenConfig:
     buildings: int = 40
     depth: bool = False
 
+    def run_settings(self) -> dict[str, int]:
+        """What an episode file records of its run and a resumed run must match: ``steps`` and
+        ``buildings`` (the pool, which picks episode i's building). Kind, seed and index are
+        in the file's path."""
+        return {"steps": self.steps, "buildings": self.buildings}
+
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
             raise ValueError(f"kind must be one of {KINDS}, got {self.kind!r}")
@@ -125,7 +131,7 @@ def record_episode(cfg: GenConfig, index: int) -> dict:
     path = episode_path(cfg, index)
     _write_episode(path, frames, {"building": building, "split": splits[building],
                                   "kind": cfg.kind, "dt": env.unwrapped.dt, "seed": seed,
-                                  "index": index})
+                                  "index": index, **cfg.run_settings()})
     return {"file": os.path.relpath(path, cfg.out), "building": building,
             "split": splits[building], "kind": cfg.kind, "frames": len(frames["images"]),
             "collision": bool(any(frames["collision"])), "fall": bool(any(frames["fall"]))}
@@ -170,9 +176,11 @@ def read_episode_attrs(path: str) -> dict:
             for key in ("twist", "odom_twist", "pose", "traversable", "collision", "fall"):
                 if f[key].shape[0] != n:
                     raise OSError(f"dataset {key!r} has {f[key].shape[0]} frames, images {n}")
+            made = {k: int(f.attrs[k]) if k in f.attrs else None for k in ("steps", "buildings")}
             return {"building": int(f.attrs["building"]), "split": str(f.attrs["split"]),
                     "kind": str(f.attrs["kind"]), "frames": int(n), "depth": "depth" in f,
-                    "collision": bool(f["collision"][:].any()), "fall": bool(f["fall"][:].any())}
+                    "collision": bool(f["collision"][:].any()), "fall": bool(f["fall"][:].any()),
+                    **made}
     except (OSError, KeyError) as err:
         raise OSError(f"episode file {path} is missing or corrupt: {err}") from err
 
@@ -198,13 +206,14 @@ def write_manifest(root: str) -> dict:
 
 
 def generate(cfg: GenConfig, workers: int = 1, progress: bool = True,
-             splits: tuple[str, ...] = SPLITS) -> dict:
+             splits: tuple[str, ...] = SPLITS, overwrite: bool = False) -> dict:
     """Generate every missing episode of ``cfg`` whose building is in ``splits``, with
     ``workers`` processes; returns a summary.
 
     Finished, readable episode files are skipped (resume); unreadable ones are regenerated, and
     with ``cfg.depth`` so are files without depth (the same seed gives the same frames, so this
-    adds depth to an existing data set).
+    adds depth to an existing data set). Files made with other ``run_settings`` (steps, building
+    pool) raise ValueError naming them, unless ``overwrite`` regenerates them.
     """
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
@@ -216,7 +225,7 @@ def generate(cfg: GenConfig, workers: int = 1, progress: bool = True,
     folder = os.path.join(cfg.out, cfg.kind)
     os.makedirs(folder, exist_ok=True)
     remove_stale_temps(folder)  # half-written files of a killed run
-    todo, wanted = [], 0
+    todo, wanted, other = [], 0, []
     for i in range(cfg.episodes):
         if building_split[pool[i % len(pool)]] not in splits:
             continue
@@ -224,12 +233,26 @@ def generate(cfg: GenConfig, workers: int = 1, progress: bool = True,
         path = episode_path(cfg, i)
         if os.path.exists(path):
             try:
-                if read_episode_attrs(path)["depth"] or not cfg.depth:
-                    continue
+                attrs = read_episode_attrs(path)
             except OSError:
-                pass
+                attrs = None
+            if attrs is not None:
+                made = {k: attrs[k] for k in cfg.run_settings()}
+                if made != cfg.run_settings():
+                    other.append((path, made))
+                    if not overwrite:
+                        continue
+                elif attrs["depth"] or not cfg.depth:
+                    continue
             os.remove(path)
         todo.append(i)
+    if other and not overwrite:
+        path, made = other[0]
+        settings = ", ".join(f"{k} {v} there, {cfg.run_settings()[k]} now"
+                             for k, v in made.items() if v != cfg.run_settings()[k])
+        raise ValueError(f"{len(other)} episode file(s) in {folder} were made with other "
+                         f"settings (e.g. {os.path.basename(path)}: {settings}): pass the same "
+                         "settings to resume, --overwrite to regenerate them, or another --out")
     t0 = time.perf_counter()
     frames = 0
     bar = tqdm(total=wanted, initial=wanted - len(todo), desc=f"generate {cfg.kind}",

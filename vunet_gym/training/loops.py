@@ -12,16 +12,20 @@ DNet on frames passed through the trained SNet with twists perturbed by U(-0.05,
 three stages (GAN on traversable frames, inverse generator with the generator frozen, classifier
 on a small labelled set with early stopping). Every epoch is validated, logged to TensorBoard and
 checkpointed atomically; a run started again with the same ``out_dir`` resumes after the last
-finished epoch. Each epoch draws its randomness from generators seeded by (seed, stage, epoch), so
-a resumed run takes the same draws as an uninterrupted one. The models end with the weights of
-their best validation epoch.
+finished epoch. A checkpoint records the run's settings (every config field but the epoch counts
+and the bookkeeping ones, plus ``identity``: the data and model a recipe trains); resuming with
+other settings raises ValueError naming them (``resume=False`` starts afresh instead), so a
+changed lr or data set never continues an old optimiser state. More epochs extend a run. Each
+epoch draws its randomness from generators seeded by (seed, stage, epoch), so a resumed run takes
+the same draws as an uninterrupted one. The models end with the weights of their best validation
+epoch.
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from itertools import islice
 from pathlib import Path
 from typing import Any
@@ -61,8 +65,16 @@ class TrainConfig:
     device: str = "cpu"
     max_steps_per_epoch: int | None = None  # cap on steps per epoch (None: whole data set)
     num_workers: int = 0
-    resume: bool = True
+    resume: bool = True  # False: start afresh, discarding a checkpoint in out_dir
     progress: bool = True
+    identity: dict[str, Any] = field(default_factory=dict)  # what is trained on what (recipes)
+
+    def settings(self) -> dict[str, Any]:
+        """What a resumed run must share with the checkpoint: every field but the epoch counts
+        (more epochs extend a run) and the bookkeeping ones, JSON-like."""
+        skip = {"out_dir", "resume", "progress", "num_workers", "device"}
+        return {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(self).items()
+                if k not in skip and not k.endswith("epochs")}
 
 
 @dataclass
@@ -182,6 +194,7 @@ def _run(stage: _Stage, train: Dataset, config: TrainConfig) -> TrainResult:
     start, global_step, done, best_state = 0, 0, False, None
     if config.resume and ckpt_path.is_file():
         ckpt = torch.load(ckpt_path, weights_only=True)
+        _check_settings(ckpt_path, ckpt.get("settings"), config.settings())
         for k, m in stage.modules.items():
             m.load_state_dict(ckpt["modules"][k])
         for k, o in stage.optimizers.items():
@@ -234,6 +247,7 @@ def _run(stage: _Stage, train: Dataset, config: TrainConfig) -> TrainResult:
             result.seconds += time.perf_counter() - t0
             result.steps = global_step
             _atomic_save({
+                "settings": config.settings(),
                 "modules": _state(stage.modules),
                 "optimizers": {k: o.state_dict() for k, o in stage.optimizers.items()},
                 "epoch": epoch + 1, "global_step": global_step, "done": done,
@@ -249,6 +263,21 @@ def _run(stage: _Stage, train: Dataset, config: TrainConfig) -> TrainResult:
     for m in stage.modules.values():
         m.eval()
     return result
+
+
+def _check_settings(path: Path, saved: dict[str, Any] | None, now: dict[str, Any]) -> None:
+    """ValueError naming the settings in which checkpoint ``path`` differs from ``now``."""
+    if saved == now:
+        return
+    if saved is None:
+        raise ValueError(f"{path} records no settings (made by an older vunet-gym): start "
+                         "afresh (--restart, or resume=False) or use another run folder")
+    changed = sorted(k for k in set(saved) | set(now) if saved.get(k) != now.get(k))
+    raise ValueError(f"{path} was trained with other settings ("
+                     + "; ".join(f"{k}: {saved.get(k)!r} there, {now.get(k)!r} now"
+                                 for k in changed)
+                     + "): pass the same settings to resume, start afresh (--restart, or "
+                     "resume=False), or use another run folder")
 
 
 def _autocast(config: TrainConfig) -> torch.autocast:

@@ -1,7 +1,9 @@
 """``vunet-gym train NAME``: train a model on the generated data sets and ship its weights.
 
 Names (every model is saved as a ``VUNet`` or ``GONet`` safetensors file plus JSON card in the
-weights folder, by default the package's ``vunet_gym/weights/``):
+weights folder: by default ``RUNS/weights/``, beside the run's checkpoints; ``publish=True``
+(``--publish``) writes the package's shipped ``vunet_gym/weights/`` instead, the only way to
+replace them). DNet and GONet-t read the SNet and GONet they build on from the same folder.
 
 - SNet family, trained on ``gs2`` pairs (robot moving in static buildings): ``snet`` (ED+S, the
   paper's SNet) and the Table II baselines ``ed``, ``ed+gan``, ``unet``, ``unet+gan``, ``unet+s``;
@@ -74,7 +76,7 @@ def _card(name: str, data: str, kinds: list[str], results: dict[str, TrainResult
                          "best_val": r.best_val, "seconds": round(r.seconds, 1)}
                      for k, r in results.items()},
         "hyper": {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(config).items()
-                  if k not in ("progress", "resume", "device", "num_workers")},
+                  if k not in ("progress", "resume", "device", "num_workers", "identity")},
         "git_commit": git_commit(),
         "date": time.strftime("%Y-%m-%d"),
     }
@@ -92,15 +94,36 @@ def _balanced(data: WindowDataset, seed: int) -> Subset:
     return Subset(data, np.sort(keep).tolist())
 
 
-def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path = WEIGHTS_DIR,
+def default_weights_dir(runs: str | Path, publish: bool = False) -> Path:
+    """Where ``vunet-gym train`` saves weights: ``RUNS/weights``, or the shipped folder when
+    ``publish``."""
+    return WEIGHTS_DIR if publish else Path(runs) / "weights"
+
+
+def _base_weights(name: str, weights_dir: Path, needed_by: str) -> Path:
+    """The weights ``name`` that ``needed_by`` builds on, in ``weights_dir``; FileNotFoundError
+    saying how to make them."""
+    path = weights_file(name, weights_dir)
+    if not path.is_file():
+        raise FileNotFoundError(f"{needed_by} trains on top of {name}, but {path} does not exist: "
+                                f"train {name} first with the same --runs, or pass "
+                                "--weights-dir (e.g. the shipped folder) to use other weights")
+    return path
+
+
+def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | None = None,
                 width: int | None = None, epochs: int = 10, gan_epochs: int | None = None,
                 batch_size: int = 80, max_steps_per_epoch: int | None = None, lr: float = 1e-4,
-                bf16: bool = True, seed: int = 0, progress: bool = True) -> dict[str, Any]:
+                bf16: bool = True, seed: int = 0, progress: bool = True,
+                restart: bool = False) -> dict[str, Any]:
     """Train ``name`` (see the module docstring), save its weights and card; returns the card.
-    ``width`` None: ``GONET_WIDTH`` for gonet, ``DEFAULT_WIDTH`` for the others;
-    ``gan_epochs`` (gonet): the GAN stage's epochs, None = ``epochs``."""
+    ``weights_dir`` None: ``RUNS/weights``; ``width`` None: ``GONET_WIDTH`` for gonet,
+    ``DEFAULT_WIDTH`` for the others; ``gan_epochs`` (gonet): the GAN stage's epochs, None =
+    ``epochs``. A rerun resumes from ``RUNS/NAME``'s checkpoints if its settings match (else
+    ValueError naming them); ``restart`` starts afresh."""
     if name not in NAMES:
         raise ValueError(f"unknown model {name!r}; expected one of {NAMES}")
+    weights_dir = default_weights_dir(runs) if weights_dir is None else Path(weights_dir)
     if gan_epochs is not None and name != "gonet":
         raise ValueError(f"gan_epochs applies to gonet only (its GAN stage), not to {name!r}")
     if width is None:
@@ -108,23 +131,28 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path = WE
     torch.manual_seed(seed)
     out_dir = Path(runs) / name
     common = dict(out_dir=out_dir, epochs=epochs, batch_size=batch_size, lr=lr, seed=seed,
-                  bf16=bf16, max_steps_per_epoch=max_steps_per_epoch, progress=progress)
+                  bf16=bf16, max_steps_per_epoch=max_steps_per_epoch, progress=progress,
+                  resume=not restart)
+    identity = {"name": name, "data": str(Path(data).resolve()), "width": width}
     path = weights_file(name, weights_dir)
     if name in SNET_FAMILY:
         kinds = ["gs2"]
         train, val = (WindowDataset(data, kinds, s, length=2) for s in ("train", "val"))
         variant = SNET_VARIANTS[SNET_FAMILY[name]]
         snet = variant.build(width=width)
-        config = SNetTrainConfig(**common, gan_weight=0.01 if variant.gan else 0.0)
+        config = SNetTrainConfig(**common, gan_weight=0.01 if variant.gan else 0.0,
+                                 identity=identity | {"kinds": kinds, "windows": len(train)})
         results = {"snet": train_snet(snet, train, val, config)}
         card = _card(name, data, kinds, results, config, len(train))
         VUNet(VUNetModel(snet, None)).save_pretrained(path, card)
     elif name in DNET_FAMILY:
         kinds = ["gs3"]
-        snet = VUNet.from_pretrained(weights_file("snet", weights_dir)).model.snet
+        snet_file = _base_weights("snet", weights_dir, name)
+        snet = VUNet.from_pretrained(snet_file).model.snet
         train, val = (WindowDataset(data, kinds, s, length=3) for s in ("train", "val"))
         dnet = build_dnet_variant(DNET_FAMILY[name], width=width)
-        config = DNetTrainConfig(**common)
+        config = DNetTrainConfig(**common, identity=identity | {
+            "kinds": kinds, "windows": len(train), "snet": weights_digest(snet_file)})
         results = {"dnet": train_dnet(dnet, snet, train, val, config)}
         card = _card(name, data, kinds, results, config, len(train))
         VUNet(VUNetModel(snet, dnet)).save_pretrained(path, card)
@@ -140,9 +168,12 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path = WE
         config = GONetTrainConfig(**(common | {"epochs": 20 * epochs,
                                                "batch_size": max(1, batch_size // length)}),
                                   gan_epochs=epochs if gan_epochs is None else gan_epochs,
-                                  invg_epochs=epochs, classifier_lr=1e-4, patience=10)
+                                  invg_epochs=epochs, classifier_lr=1e-4, patience=10,
+                                  identity=identity | {"kinds": kinds,
+                                                       "labelled": len(labelled)})
         if name == "gonet-t":
-            base_file = weights_file("gonet", weights_dir)
+            base_file = _base_weights("gonet", weights_dir, name)
+            config.identity["gonet"] = weights_digest(base_file)
             base = GONet.from_pretrained(base_file).model
             model = GONetModel(**(base.config | {"temporal": True}))
             shared = {k: v for k, v in base.state_dict().items()

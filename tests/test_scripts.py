@@ -1,0 +1,55 @@
+"""The reproducible pipelines in scripts/: they run on a fresh clone and fail loudly.
+
+``vunet-gym`` is replaced on PATH by a stub that records its arguments and fails for the model
+named in ``FAIL_ON``, so the scripts' control flow is tested without training anything."""
+
+import os
+import subprocess
+from pathlib import Path
+
+SCRIPTS = Path(__file__).resolve().parent.parent / "scripts"
+STUB = """#!/usr/bin/env bash
+echo "$@" >> "$CALLS"
+if [[ -n "${FAIL_ON:-}" && " $* " == *" $FAIL_ON "* ]]; then echo "stub: $FAIL_ON fails"; exit 3; fi
+"""
+
+
+def _run(tmp_path: Path, fail_on: str = "") -> subprocess.CompletedProcess:
+    stub_dir = tmp_path / "bin"
+    stub_dir.mkdir(exist_ok=True)
+    (stub_dir / "vunet-gym").write_text(STUB)
+    (stub_dir / "vunet-gym").chmod(0o755)
+    for data in ("data", "data_x3"):
+        (tmp_path / data).mkdir(exist_ok=True)
+        (tmp_path / data / "manifest.json").write_text("{}")
+    env = {**os.environ, "PATH": f"{stub_dir}:{os.environ['PATH']}",
+           "CALLS": str(tmp_path / "calls.txt"), "FAIL_ON": fail_on}
+    env.pop("RUNS", None)
+    return subprocess.run(["bash", str(SCRIPTS / "train_weights.sh"), "data"], cwd=tmp_path,
+                          env=env, capture_output=True, text=True, timeout=60)
+
+
+def test_train_weights_runs_on_a_fresh_clone_and_publishes(tmp_path):
+    done = _run(tmp_path)
+    assert done.returncode == 0, done.stderr
+    calls = (tmp_path / "calls.txt").read_text().splitlines()
+    trained = sorted(c.split()[1] for c in calls)
+    assert trained == sorted(["snet", "dnet", "dnet-ed+s+m", "dnet-unet+s", "dnet-ed+s", "gonet",
+                              "ed", "ed+gan", "unet", "unet+gan", "unet+s"])
+    assert all("--publish" in c.split() and "--runs runs" in c for c in calls)
+    assert (tmp_path / "runs" / "lane_a.log").is_file()  # runs/ is created, not assumed
+
+
+def test_train_weights_fails_loudly_when_a_training_fails(tmp_path):
+    done = _run(tmp_path, fail_on="gonet")
+    assert done.returncode != 0
+    assert "lane b failed" in done.stderr and "stub: gonet fails" in done.stderr
+    calls = (tmp_path / "calls.txt").read_text().splitlines()
+    assert not any(c.split()[1] == "ed" for c in calls)  # lane b stopped at its failure
+    assert any(c.split()[1] == "dnet-ed+s" for c in calls)  # lane a finished
+
+
+def test_train_weights_says_what_to_run_without_data(tmp_path):
+    done = subprocess.run(["bash", str(SCRIPTS / "train_weights.sh"), "missing"],
+                          cwd=tmp_path, capture_output=True, text=True, timeout=60)
+    assert done.returncode != 0 and "make_data.sh" in done.stderr
