@@ -125,3 +125,27 @@ def test_cells_are_keyed_by_the_effective_windows():
     assert "stop_steps" not in EvalConfig().cell_key("none", float("nan"))
     with pytest.raises(ValueError, match="steer_steps"):
         EvalConfig(extra={"steer_steps": 9}).cell_key("oracle", float("nan"))
+
+
+def test_cells_are_keyed_by_runtime_precision_torch_and_code(tmp_path, monkeypatch):
+    """A cell cached on another machine (bf16 there, fp32 here), by another torch or by other
+    code is never reused: run_cell refuses it and names what differs."""
+    import torch
+
+    import vunet_gym.evaluation.closed_loop as ev
+
+    cfg = EvalConfig(out=str(tmp_path), episodes=1, max_steps=3)
+    here = cfg.cell_key("vunet", float("nan"))
+    assert here["torch"] == torch.__version__ and here["runtime"] == "torch-eager"
+    assert here["precision"] in ("bf16", "fp32") and len(here["code"]) == 12
+    assert "precision" not in cfg.cell_key("oracle", float("nan"))  # no learned nets
+    assert cfg.cell_key("oracle", float("nan"))["code"] == here["code"]
+    other = "fp32" if here["precision"] == "bf16" else "bf16"
+    path = tmp_path / "cells" / "Static-careful-vunet.json"
+    path.parent.mkdir()
+    path.write_text(json.dumps({"key": {**here, "precision": other}, "episodes": [],
+                                "complete": False}))
+    with pytest.raises(ValueError, match=f"precision: '{other}' there, '{here['precision']}'"):
+        ev.run_cell(cfg, "Static", "careful", "vunet", float("nan"))
+    monkeypatch.setattr(ev, "source_digest", lambda: "another-code")
+    assert cfg.cell_key("oracle", float("nan"))["code"] == "another-code"

@@ -1,6 +1,7 @@
 """Shielded PPO: the policy observation, a few hundred steps with a shield, resume, determinism."""
 
 import csv
+import json
 
 import numpy as np
 import pytest
@@ -43,3 +44,43 @@ def test_shielded_ppo_runs_resumes_and_is_deterministic(tmp_path):
     b = read_log(tmp_path / "b" / "depth" / "log.csv")
     assert [r["return"] for r in a] == [r["return"] for r in b]
     assert np.isfinite(float(b[-1]["cumulative_cost"]))
+
+
+def test_a_kill_between_model_and_state_leaves_a_consistent_checkpoint(tmp_path, monkeypatch):
+    """The model is written under its own name before state.json names it: a kill in between
+    (simulated: state.json's write raises) leaves the previous state and the model it names,
+    and the resumed run continues from there."""
+    import vunet_gym.training.rl as rl
+
+    cfg = RLConfig(shield="none", steps=64, out=str(tmp_path), **TINY)
+    train_rl(cfg, progress=False)
+    run = tmp_path / "none"
+    before = json.loads((run / "state.json").read_text())
+    assert before["timesteps"] == 64 and (run / before["model"]).is_file()
+    real = rl.write_json
+
+    def killed(path, obj, **kw):
+        if str(path).endswith("state.json"):
+            raise KeyboardInterrupt("killed")
+        real(path, obj, **kw)
+
+    monkeypatch.setattr(rl, "write_json", killed)
+    with pytest.raises(KeyboardInterrupt):
+        train_rl(RLConfig(**{**cfg.__dict__, "steps": 128}), progress=False)
+    monkeypatch.setattr(rl, "write_json", real)
+    state = json.loads((run / "state.json").read_text())
+    assert state == before and (run / state["model"]).is_file()  # the old pair, intact
+    resumed = train_rl(RLConfig(**{**cfg.__dict__, "steps": 128}), progress=False)
+    assert resumed["timesteps"] == 128
+    rows = read_log(run / "log.csv")
+    assert [int(r["episode"]) for r in rows] == list(range(1, len(rows) + 1))  # no duplicates
+    assert sorted(p.name for p in run.glob("model-*.zip")) == ["model-128.zip"]
+
+
+def test_resume_loads_only_the_model_its_state_names(tmp_path):
+    cfg = RLConfig(shield="none", steps=64, out=str(tmp_path), **TINY)
+    train_rl(cfg, progress=False)
+    model = tmp_path / "none" / "model-64.zip"
+    model.write_bytes(model.read_bytes() + b"tampered")
+    with pytest.raises(ValueError, match="SHA-256 mismatch"):
+        train_rl(RLConfig(**{**cfg.__dict__, "steps": 128}), progress=False)

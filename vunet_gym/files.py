@@ -115,6 +115,7 @@ def cache_dir(*parts: str) -> Path:
         root = os.path.join(base, "vunet-gym")
     folder = Path(root, *parts)
     try:
+        Path(root).mkdir(mode=0o700, parents=True, exist_ok=True)  # mode applies to the leaf
         folder.mkdir(mode=0o700, parents=True, exist_ok=True)
     except OSError as err:
         raise OSError(f"cannot create the vunet-gym cache folder {folder}: {err}; set "

@@ -125,7 +125,11 @@ def add_shield_commands(sub: argparse._SubParsersAction) -> None:
     rl.add_argument("--steps", type=int, default=8000,
                     help="environment steps of 1/3 s, rounded up to whole PPO rollouts of 512 "
                     "(default: 8000)")
-    rl.add_argument("--out", default="out/rl", help="runs go in OUT/<shield>/ (default: out/rl)")
+    rl.add_argument("--out", default="out/rl",
+                    help="runs go in OUT/<shield>/ (default: out/rl). A rerun resumes from "
+                    "OUT/<shield>/state.json and the model-<steps>.zip it names; SB3's "
+                    "PPO.load unpickles that file, so point --out only at runs of your own: a "
+                    "model whose SHA-256 is not the one state.json records is refused")
     rl.add_argument("--seed", type=int, default=0, help="seed (default: 0)")
     rl.add_argument("--scenario", choices=tuple(SCENARIOS), default="Static",
                     help="environment (default: Static)")

@@ -299,15 +299,17 @@ def train_rl(cfg: RLConfig, progress: bool = True) -> dict[str, Any]:
 
     start, done_before = time.perf_counter(), model.num_timesteps
     remaining = cfg.steps - model.num_timesteps
-    if remaining > 0:
-        callbacks = [logger, EveryNTimesteps(cfg.checkpoint_every, Call(checkpoint))]
-        if progress:
-            callbacks.append(Progress(cfg.steps, model.num_timesteps, logger,
-                                      f"PPO {cfg.shield}"))
-        model.learn(remaining, callback=CallbackList(callbacks), reset_num_timesteps=False)
-    seconds = time.perf_counter() - start
-    checkpoint()
-    venv.close()
+    try:
+        if remaining > 0:
+            callbacks = [logger, EveryNTimesteps(cfg.checkpoint_every, Call(checkpoint))]
+            if progress:
+                callbacks.append(Progress(cfg.steps, model.num_timesteps, logger,
+                                          f"PPO {cfg.shield}"))
+            model.learn(remaining, callback=CallbackList(callbacks), reset_num_timesteps=False)
+        seconds = time.perf_counter() - start
+        checkpoint()
+    finally:
+        venv.close()
     recent = rows[-max(len(rows) // 5, 1):]
     summary = {
         "shield": cfg.shield, "scenario": cfg.scenario, "seed": cfg.seed,
