@@ -45,6 +45,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 from tqdm import tqdm
 
 from vunet_gym.datasets.splits import split_buildings
+from vunet_gym.envs.constants import V_MAX, W_MAX
 from vunet_gym.envs.registration import SCENARIOS
 from vunet_gym.files import atomic_path, write_json, write_text
 
@@ -56,7 +57,7 @@ GOAL_SCALE = 5.0  # metres: goal distances are divided by this
 
 class PolicyObservation(gym.ObservationWrapper):
     """The policy's observation (5 + ``SCAN_BINS``,) float32 in [-2, 2]: goal distance / 5 m,
-    sin and cos of the goal bearing, v / 0.5 m/s, omega / 1 rad/s, and the nearest
+    sin and cos of the goal bearing, v / V_MAX (0.5 m/s), omega / W_MAX (1 rad/s), and the nearest
     obstacle in each of ``SCAN_BINS`` bearing sectors of the depth camera (left to right, metres
     / 4.5, 1 = nothing within range, 0 = too close to see). Needs the env's ``depth``."""
 
@@ -84,7 +85,8 @@ class PolicyObservation(gym.ObservationWrapper):
             sector = np.clip(np.searchsorted(-self._edges, -angle) - 1, 0, SCAN_BINS - 1)
             r = np.linalg.norm(points, axis=1) / SCAN_RANGE
             np.minimum.at(scan, sector, np.minimum(r, 1.0))
-        head = [min(dist / GOAL_SCALE, 2.0), np.sin(bearing), np.cos(bearing), v / 0.5, w]
+        head = [min(dist / GOAL_SCALE, 2.0), np.sin(bearing), np.cos(bearing), v / V_MAX,
+                w / W_MAX]
         return np.clip(np.concatenate([head, scan]), -2.0, 2.0).astype(np.float32)
 
 
