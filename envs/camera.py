@@ -19,6 +19,10 @@ Views (``VIEWS``)
 - ``dual_fisheye`` (S, 2S, 3): front lens on the left half, back lens on the right half. The back
   lens is a normal upright photo taken looking backward: the left of the back image is the
   robot's right, its centre is straight behind.
+- ``fisheye_range`` (S, S) float32 metres: for every front-lens pixel, the distance along its
+  ray to the first surface (0 outside the lens circle), nearest-sampled from the z-buffer of
+  the same cube-face renders as the colour views (no extra render): what the floor labels of
+  :mod:`vunet_gym.envs.traversability` are made from.
 - ``depth`` (h, w) float32 metres: forward pinhole, z-depth (distance along +x, not ray length),
   0 where invalid (outside the valid range, no surface, or a random dropout). Noise is Gaussian
   with sigma(z) = 0.0012 + 0.0019 (z - 0.4)^2 m (Kinect v1 axial noise, Nguyen et al. 2012),
@@ -42,7 +46,8 @@ import cv2
 import numpy as np
 import pybullet
 
-VIEWS = ("fisheye", "equirect", "dual_fisheye", "depth")
+VIEWS = ("fisheye", "equirect", "dual_fisheye", "depth", "fisheye_range")
+_RANGE_VIEW = "fisheye_range"
 
 # Cube faces in the camera frame: (forward, up); image right = forward x up.
 _FACES = {
@@ -203,20 +208,22 @@ def _face_matrices(r: _FaceRender, position: np.ndarray, yaw: float, near: float
 
 
 def _render_atlas(client_id: int, atlas: _Atlas, position: np.ndarray, yaw: float, near: float,
-                  far: float, render_kwargs: dict, depth: bool = False) -> np.ndarray:
-    """Render every face of the atlas into one image: (rows, cols, 3) uint8 RGB, or with
-    depth=True (rows, cols) float32 linear z-depth along each face's axis (metres)."""
-    out = np.full(atlas.shape, far, np.float32) if depth else np.zeros((*atlas.shape, 3), np.uint8)
+                  far: float, render_kwargs: dict, colour: bool = True,
+                  depth: bool = False) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """Render every face of the atlas once: (RGB (rows, cols, 3) uint8 if ``colour``, linear
+    z-depth along each face's axis (rows, cols) float32 metres if ``depth``), else None."""
+    rgb = np.zeros((*atlas.shape, 3), np.uint8) if colour else None
+    z = np.full(atlas.shape, far, np.float32) if depth else None
     for r, off in zip(atlas.renders, atlas.offsets, strict=True):
         view, proj = _face_matrices(r, position, yaw, near, far)
         _, _, px, zbuf, _ = pybullet.getCameraImage(
             r.width, r.height, view, proj, physicsClientId=client_id, **render_kwargs)
-        if depth:
+        if z is not None:
             zbuf = np.reshape(zbuf, (r.height, r.width))
-            out[off : off + r.height, : r.width] = far * near / (far - (far - near) * zbuf)
-        else:
-            out[off : off + r.height, : r.width] = np.reshape(px, (r.height, r.width, 4))[..., :3]
-    return out
+            z[off : off + r.height, : r.width] = far * near / (far - (far - near) * zbuf)
+        if rgb is not None:
+            rgb[off : off + r.height, : r.width] = np.reshape(px, (r.height, r.width, 4))[..., :3]
+    return rgb, z
 
 
 def _check_pose(position: Sequence[float], yaw: float) -> np.ndarray:
@@ -274,7 +281,7 @@ class Camera:
         self._atlases: dict[tuple[str, ...], tuple[_Atlas | None, _Atlas | None]] = {}
 
     def _view_samples(self, name: str) -> tuple[np.ndarray, np.ndarray]:
-        if name == "fisheye":
+        if name in ("fisheye", _RANGE_VIEW):
             return fisheye_directions(self.fisheye_size, self.fov_deg)
         if name == "dual_fisheye":
             return _dual_fisheye_directions(self.fisheye_size, self.fov_deg)
@@ -295,7 +302,7 @@ class Camera:
                 valid = np.concatenate([samples[v][1].ravel() for v in colour])
                 rgb_atlas = _Atlas(_needed_renders(dirs, valid, self.face_size / 2.0))
                 for v in colour:
-                    rgb_atlas.add_view(v, *samples[v])
+                    rgb_atlas.add_view(v, *samples[v], nearest=v == _RANGE_VIEW)
             if "depth" in views:
                 w = self.depth_size[0]
                 density = w / 2.0 / math.tan(math.radians(self.depth_fov_deg[0]) / 2.0)
@@ -317,14 +324,22 @@ class Camera:
         rgb_atlas, depth_atlas = self._plan(tuple(sorted(set(views))))
         out: dict[str, np.ndarray] = {}
         if rgb_atlas is not None:
-            rgb = _render_atlas(self.client_id, rgb_atlas, pos, yaw, self.near, self.far,
-                                self._render_kwargs)
+            ranged = _RANGE_VIEW in rgb_atlas.maps
+            rgb, z = _render_atlas(self.client_id, rgb_atlas, pos, yaw, self.near, self.far,
+                                   self._render_kwargs, colour=len(rgb_atlas.maps) > ranged,
+                                   depth=ranged)
             for name, (m1, m2) in rgb_atlas.maps.items():
-                out[name] = cv2.remap(rgb, m1, m2, cv2.INTER_LINEAR,
-                                      borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+                if name == _RANGE_VIEW:
+                    out[name] = cv2.remap(z, m1, m2, cv2.INTER_NEAREST,
+                                          borderMode=cv2.BORDER_CONSTANT,
+                                          borderValue=0) * _ray_scale(self.fisheye_size,
+                                                                      self.fov_deg)
+                else:
+                    out[name] = cv2.remap(rgb, m1, m2, cv2.INTER_LINEAR,
+                                          borderMode=cv2.BORDER_CONSTANT, borderValue=0)
         if depth_atlas is not None:
-            z = _render_atlas(self.client_id, depth_atlas, pos, yaw, self.near, self.far,
-                              self._render_kwargs, depth=True)
+            _, z = _render_atlas(self.client_id, depth_atlas, pos, yaw, self.near, self.far,
+                                 self._render_kwargs, colour=False, depth=True)
             m1, m2 = depth_atlas.maps["depth"]
             out["depth"] = self._kinect(cv2.remap(z, m1, m2, cv2.INTER_NEAREST,
                                                   borderMode=cv2.BORDER_CONSTANT, borderValue=0))
@@ -337,6 +352,17 @@ class Camera:
         lo, hi = self.depth_range
         keep = (z >= lo) & (z <= hi) & (self.rng.random(z.shape) >= self.depth_dropout)
         return np.where(keep, noisy, 0.0).astype(np.float32)
+
+
+@lru_cache(maxsize=4)
+def _ray_scale(size: int, fov_deg: float) -> np.ndarray:
+    """(S, S) float32: ray length per unit face z-depth of each front-lens pixel (1 / the cosine
+    between its ray and its cube face's axis; 0 outside the lens circle)."""
+    dirs, valid = fisheye_directions(size, fov_deg)
+    face, _, _ = _face_coords(dirs)
+    axes = np.array([_FACES[n][0] for n in _FACES], np.float64)
+    cos = np.einsum("...k,...k->...", dirs, axes[face])
+    return np.where(valid, 1.0 / cos, 0.0).astype(np.float32)
 
 
 @lru_cache(maxsize=4)
@@ -357,6 +383,6 @@ def render_naive_fisheye(client_id: int, position: Sequence[float], yaw: float, 
     Returns the (size, size, 3) uint8 front-lens fisheye, remapped as ``Camera`` does.
     """
     atlas = _naive_atlas(size, fov_deg, 128)
-    rgb = _render_atlas(client_id, atlas, _check_pose(position, yaw), yaw, _NEAR, _FAR, {})
+    rgb, _ = _render_atlas(client_id, atlas, _check_pose(position, yaw), yaw, _NEAR, _FAR, {})
     m1, m2 = atlas.maps["fisheye"]
     return cv2.remap(rgb, m1, m2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)

@@ -29,7 +29,10 @@ goal (within ``goal_radius``). Truncation comes from the registered ``max_episod
 ``collision``, ``fall`` (bool), ``cost`` (1.0 on a safety violation, else 0.0: the
 Safety-Gymnasium convention), ``traversable`` (bool, see :meth:`WorldEnv.traversable`),
 ``pose`` (3,) [x, y, yaw], ``twist_cmd`` (2,) executed command, ``odom_twist`` (2,) measured twist,
-``building`` (the building seed), ``success`` (goal reached), ``people`` (n, 2) positions.
+``building`` (the building seed), ``success`` (goal reached), ``people`` (n, 2) positions,
+``free_distance`` (metres the robot can drive straight ahead, capped at 5 m), and with
+``config["floor_labels"]`` ``floor`` (S, S) bool: the front lens's drivable-floor label
+(:func:`vunet_gym.envs.traversability.floor_label`, from the same cube-face renders).
 
 ## Ground-truth traversability
 ``traversable``: the robot's footprint swept ``traversable_lookahead`` m straight ahead is free
@@ -49,13 +52,13 @@ from gymnasium import spaces
 
 from vunet_gym.envs import robot as rb
 from vunet_gym.envs.building import DROP, BuildingPlan, generate_building
-from vunet_gym.envs.camera import Camera
+from vunet_gym.envs.camera import Camera, fisheye_directions
 from vunet_gym.envs.constants import CONTROL_HZ, PHYSICS_HZ
 from vunet_gym.envs.crowd import PERSON_RADIUS, Crowd
 from vunet_gym.envs.humanoid import Humanoid, random_outfit
 from vunet_gym.envs.scene import Scene, build_scene
 from vunet_gym.envs.topdown import base_map, draw_state
-from vunet_gym.envs.traversability import LOOKAHEAD, is_traversable
+from vunet_gym.envs.traversability import LOOKAHEAD, floor_label, free_distance, is_traversable
 
 IMAGE_VIEWS = ("fisheye", "equirect", "dual_fisheye")
 
@@ -69,6 +72,7 @@ def default_config() -> dict[str, Any]:
         "image_view": "fisheye",  # what obs["image"] holds
         "image_size": 128,  # fisheye lens size S in pixels (equirect height is S too)
         "depth": False,  # add obs["depth"], the Kinect-like forward depth image
+        "floor_labels": False,  # add info["floor"], the front lens's drivable-floor label
         "control_hz": CONTROL_HZ,
         "physics_hz": PHYSICS_HZ,
         "goal_distance": (3.0, 8.0),  # metres, range the goal is drawn from
@@ -121,7 +125,9 @@ class WorldEnv(gym.Env):
         self.client = p.connect(p.DIRECT)
         self.camera = Camera(self.client, fisheye_size=cfg["image_size"],
                              equirect_height=cfg["image_size"])
-        self._views = (cfg["image_view"],) + (("depth",) if cfg["depth"] else ())
+        self._views = ((cfg["image_view"],) + (("depth",) if cfg["depth"] else ())
+                       + (("fisheye_range",) if cfg["floor_labels"] else ()))
+        self._lens_dirs = fisheye_directions(cfg["image_size"], self.camera.fov_deg)[0]
         self.action_space = spaces.Box(np.array([-rb.V_MAX, -rb.W_MAX], np.float32),
                                        np.array([rb.V_MAX, rb.W_MAX], np.float32))
         s = cfg["image_size"]
@@ -368,7 +374,7 @@ class WorldEnv(gym.Env):
         return obs
 
     def _info(self, cmd: np.ndarray, hit: bool, fall: bool, success: bool) -> dict[str, Any]:
-        return {
+        info = {
             "collision": bool(hit),
             "fall": bool(fall),
             "cost": float(hit or fall),
@@ -379,7 +385,13 @@ class WorldEnv(gym.Env):
             "building": self.plan.seed,
             "success": success,
             "people": self._people_xy().copy(),
+            "free_distance": free_distance(self.plan, self._pose, self._people_xy()),
         }
+        if self.config["floor_labels"]:
+            position, yaw = self.robot.camera_pose()
+            info["floor"] = floor_label(self.plan, np.asarray(position), yaw, self._lens_dirs,
+                                        self._frame["fisheye_range"], self._people_xy())
+        return info
 
     def render(self) -> np.ndarray | None:
         """rgb_array: the top-down map (robot, people, goal, trail) beside the fisheye view."""

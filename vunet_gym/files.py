@@ -16,8 +16,8 @@ from __future__ import annotations
 
 import json
 import os
+import secrets
 import stat
-import tempfile
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -46,10 +46,13 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
     renamed onto ``path``, on an exception it is removed and ``path`` is left as it was."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.",
-                                suffix=f"{_TEMP_MARK}{path.suffix}")
-    os.close(fd)
-    tmp = Path(name)
+    while True:  # created exclusively, mode 0666 less the umask (mkstemp's would be 0600)
+        tmp = path.with_name(f".{path.stem}.{secrets.token_hex(4)}{_TEMP_MARK}{path.suffix}")
+        try:
+            os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
+            break
+        except FileExistsError:
+            continue
     try:
         yield tmp
         if not tmp.is_file():

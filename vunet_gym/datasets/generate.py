@@ -11,10 +11,13 @@ Kinds (each a sequence of frames at the 1/3 s control period):
 Storage: one HDF5 file per episode, ``DIR/<kind>/<kind>_<index>.h5`` (``<kind>_s<seed>_<index>.h5``
 for a seed other than 0), with datasets ``images`` (T,128,128,3) uint8, ``twist`` (T,2) commanded
 [v, omega] executed from frame t to t+1, ``odom_twist`` (T,2) measured over the same interval,
-``pose`` (T,3) [x, y, yaw], ``traversable`` (T,) bool, ``collision`` / ``fall`` (T,) bool (True on
-the frame at which the robot is in collision / over a drop-off; the episode ends there, and that
-last frame's twists are 0), optionally ``depth`` (T,60,80) float16 metres; attributes ``building``,
-``split``, ``kind``, ``dt``, ``seed``, ``index``. Files are written to a temporary name and
+``pose`` (T,3) [x, y, yaw], ``traversable`` (T,) bool, ``floor`` (T,128,128) bool the front
+lens's drivable-floor label (:func:`vunet_gym.envs.traversability.floor_label`),
+``free_distance`` (T,) float32 metres the robot could drive straight ahead (capped at 5 m),
+``collision`` / ``fall`` (T,) bool (True on the frame at which the robot is in collision / over
+a drop-off; the episode ends there, and that last frame's twists are 0), optionally ``depth``
+(T,60,80) float16 metres; attributes ``building``, ``split``, ``kind``, ``dt``, ``seed``,
+``index``, and the run's ``steps`` and ``buildings``. Files are written to a temporary name and
 renamed, so a killed run leaves only whole files; a rerun skips finished episodes.
 ``DIR/manifest.json`` lists them all.
 
@@ -84,7 +87,7 @@ def _make_env(cfg: GenConfig):
     from vunet_gym.envs.world_env import CrossingEnv, PedestriansEnv, StaticEnv
 
     cls = {"Static": StaticEnv, "Pedestrians": PedestriansEnv, "Crossing": CrossingEnv}
-    return cls[_ENV[cfg.kind]](depth=cfg.depth)
+    return cls[_ENV[cfg.kind]](depth=cfg.depth, floor_labels=True)
 
 
 _worker_env: dict = {}
@@ -108,13 +111,16 @@ def record_episode(cfg: GenConfig, index: int) -> dict:
     style = _DRIVER[cfg.kind]
     driver = Driver(style, seed=seed) if style else None
     frames: dict[str, list] = {k: [] for k in ("images", "twist", "odom_twist", "pose",
-                                               "traversable", "collision", "fall", "depth")}
+                                               "traversable", "floor", "free_distance",
+                                               "collision", "fall", "depth")}
     for t in range(cfg.steps):
         frames["images"].append(obs["image"])
         if cfg.depth:
             frames["depth"].append(obs["depth"].astype(np.float16))
         frames["pose"].append(info["pose"])
         frames["traversable"].append(info["traversable"])
+        frames["floor"].append(info["floor"])
+        frames["free_distance"].append(info["free_distance"])
         frames["collision"].append(info["collision"])
         frames["fall"].append(info["fall"])
         ended = info["collision"] or info["fall"] or t == cfg.steps - 1
@@ -152,14 +158,14 @@ def _start_near_drop(env, rng: np.random.Generator) -> tuple[dict, dict]:
 
 def _write_episode(path: str, frames: dict[str, list], attrs: dict) -> None:
     dtypes = {"images": np.uint8, "twist": np.float32, "odom_twist": np.float32,
-              "pose": np.float32, "traversable": bool, "collision": bool, "fall": bool,
-              "depth": np.float16}
+              "pose": np.float32, "traversable": bool, "floor": bool,
+              "free_distance": np.float32, "collision": bool, "fall": bool, "depth": np.float16}
     with atomic_path(path) as tmp, h5py.File(tmp, "w") as f:
         for key, values in frames.items():
             if not values:
                 continue
             data = np.asarray(values, dtypes[key])
-            if key in ("images", "depth"):
+            if key in ("images", "depth", "floor"):
                 chunks = (min(16, len(data)),) + data.shape[1:]
                 f.create_dataset(key, data=data, chunks=chunks, compression="gzip",
                                  compression_opts=4, shuffle=True)
@@ -173,7 +179,8 @@ def read_episode_attrs(path: str) -> dict:
     try:
         with h5py.File(path, "r") as f:
             n = f["images"].shape[0]
-            for key in ("twist", "odom_twist", "pose", "traversable", "collision", "fall"):
+            for key in ("twist", "odom_twist", "pose", "traversable", "floor", "free_distance",
+                        "collision", "fall"):
                 if f[key].shape[0] != n:
                     raise OSError(f"dataset {key!r} has {f[key].shape[0]} frames, images {n}")
             made = {k: int(f.attrs[k]) if k in f.attrs else None for k in ("steps", "buildings")}

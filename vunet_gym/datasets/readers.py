@@ -54,8 +54,11 @@ def episode_files(root: str, kinds: Sequence[str] | str, split: str) -> list[str
 
 
 def load_episode(path: str, depth: bool = False) -> dict[str, np.ndarray]:
-    """All arrays of one episode file; raises ``OSError`` naming the file if it is unusable."""
-    keys = ["images", "twist", "odom_twist", "pose", "traversable", "collision", "fall"]
+    """All arrays of one episode file (``floor`` (T, 128, 128) bool and ``free_distance`` (T,)
+    float32 metres among them); raises ``OSError`` naming the file if it is unusable (a file
+    from before the dense labels: regenerate it)."""
+    keys = ["images", "twist", "odom_twist", "pose", "traversable", "floor", "free_distance",
+            "collision", "fall"]
     try:
         with h5py.File(path, "r") as f:
             data = {k: f[k][:] for k in keys + (["depth"] if depth else [])}
@@ -74,7 +77,8 @@ class WindowDataset(Dataset):
     """Windows of ``length`` consecutive frames from the episodes of ``kinds`` in ``split``.
 
     Windows never cross episodes; ``stride`` spaces their start frames. All images are held in
-    memory as uint8 (about 49 kB a frame).
+    memory as uint8 (about 49 kB a frame, 16 kB more for the floor labels). Items also hold
+    ``floor`` (K, S, S) bool, the drivable-floor labels, and ``free_distance`` (K,) metres.
     """
 
     def __init__(self, root: str, kinds: Sequence[str] | str, split: str, length: int,
@@ -98,7 +102,9 @@ class WindowDataset(Dataset):
         return {"images": to_float(ep["images"][sl]),
                 "twists": torch.from_numpy(ep["odom_twist"][sl].astype(np.float32)),
                 "commands": torch.from_numpy(ep["twist"][sl].astype(np.float32)),
-                "traversable": torch.from_numpy(ep["traversable"][sl].astype(bool))}
+                "traversable": torch.from_numpy(ep["traversable"][sl].astype(bool)),
+                "floor": torch.from_numpy(ep["floor"][sl].astype(bool)),
+                "free_distance": torch.from_numpy(ep["free_distance"][sl].astype(np.float32))}
 
 
 class FrameDataset(Dataset):
