@@ -46,6 +46,10 @@ import cv2
 import numpy as np
 import pybullet
 
+from vunet_gym.envs.lens import fisheye_directions, project_fisheye
+
+__all__ = ["VIEWS", "Camera", "fisheye_directions", "project_fisheye", "render_naive_fisheye"]
+
 VIEWS = ("fisheye", "equirect", "dual_fisheye", "depth", "fisheye_range")
 _RANGE_VIEW = "fisheye_range"
 
@@ -63,37 +67,6 @@ _FACES = {
 _MARGIN_PX = 2
 _OUTSIDE = -100.0  # remap coordinate that lands outside the atlas, i.e. black / 0
 _NEAR, _FAR = 0.05, 30.0  # default clipping planes (metres)
-
-
-def fisheye_directions(size: int = 128, fov_deg: float = 190.0) -> tuple[np.ndarray, np.ndarray]:
-    """Viewing directions of the front equidistant lens.
-
-    Returns (dirs, valid): dirs (size, size, 3) float64 unit vectors in the camera frame for every
-    pixel centre, valid (size, size) bool, True inside the lens circle (theta <= fov / 2).
-    """
-    c = (size - 1) / 2.0
-    v, u = np.mgrid[0:size, 0:size].astype(np.float64)
-    a, b = (u - c) / (size / 2.0), (v - c) / (size / 2.0)  # right, down; 1 at the lens circle
-    r = np.hypot(a, b)
-    theta = r * math.radians(fov_deg) / 2.0
-    k = np.sin(theta) / np.maximum(r, 1e-12)
-    dirs = np.stack([np.cos(theta), -a * k, -b * k], axis=-1)
-    return dirs, r <= 1.0
-
-
-def project_fisheye(dirs_cam: np.ndarray, size: int = 128, fov_deg: float = 190.0) -> np.ndarray:
-    """Pixel coordinates of camera-frame directions in the front lens.
-
-    dirs_cam (..., 3), any length; returns (..., 2) float64 (u, v). Points with theta > fov / 2
-    land outside the lens circle (distance > size / 2 from the centre).
-    """
-    d = np.asarray(dirs_cam, dtype=np.float64)
-    d = d / np.linalg.norm(d, axis=-1, keepdims=True)
-    theta = np.arccos(np.clip(d[..., 0], -1.0, 1.0))
-    lateral = np.hypot(d[..., 1], d[..., 2])
-    r = theta / (math.radians(fov_deg) / 2.0) * (size / 2.0) / np.maximum(lateral, 1e-12)
-    c = (size - 1) / 2.0
-    return np.stack([c - d[..., 1] * r, c - d[..., 2] * r], axis=-1)
 
 
 def _equirect_directions(height: int) -> np.ndarray:

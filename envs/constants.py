@@ -21,3 +21,7 @@ WHEEL_RADIUS = 0.035
 """Driven wheel radius, m."""
 CAMERA_HEIGHT = 0.46
 """Height of the fisheye camera's centre above the floor, m."""
+LENS_FOV_DEG = 190.0
+"""Field of view of the THETA-S-like front lens, degrees (equidistant model)."""
+IMAGE_SIZE = 128
+"""Side of the GS-style model input, the front lens circle, pixels."""

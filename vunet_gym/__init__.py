@@ -2,7 +2,7 @@
 
 Importing the package registers the Gymnasium environments (``vunet_gym/Static-v0``,
 ``vunet_gym/Pedestrians-v0``, ``vunet_gym/Crossing-v0``) without importing pybullet or torch;
-``from vunet_gym import VUNet, GONet`` gives the learned models
+``from vunet_gym import VUNet, GONet, FloorNet`` gives the learned models
 (:mod:`vunet_gym.models.pretrained`).
 
 Layout, in pipeline order: ``envs`` (the pybullet world), ``datasets`` (generation, splits,
@@ -17,12 +17,12 @@ __version__ = "0.1.0"
 
 register_envs()
 
-__all__ = ["GONet", "VUNet", "register_envs"]
+__all__ = ["FloorNet", "GONet", "VUNet", "register_envs"]
 
 
 def __getattr__(name: str):
-    """``VUNet`` and ``GONet`` load torch only when first asked for."""
-    if name in ("VUNet", "GONet"):
+    """``VUNet``, ``GONet`` and ``FloorNet`` load torch only when first asked for."""
+    if name in ("VUNet", "GONet", "FloorNet"):
         from vunet_gym.models import pretrained as api
 
         return getattr(api, name)

@@ -6,7 +6,7 @@ torch on first use)."""
 from importlib import import_module
 from typing import Any
 
-_READERS = ("FrameDataset", "GoStanfordDataset", "WindowDataset", "balanced_frames",
+_READERS = ("FloorFrames", "FrameDataset", "GoStanfordDataset", "WindowDataset", "balanced_frames",
             "balanced_targets", "episode_files", "load_episode")
 
 __all__ = list(_READERS)

@@ -9,6 +9,7 @@ authors' code normalises), twists float32 [v m/s, omega rad/s].
   SNet trains on K = 2 from moving-robot data, DNet on K = 3 from fixed-robot data, and the
   evaluation uses K = 6 (previous, current and four future frames).
 - :class:`FrameDataset`: single frames with their label: ``image`` (3, H, W), ``label`` bool.
+- :class:`FloorFrames`: single frames with their drivable-floor label ``floor`` (H, W) bool.
 - :func:`balanced_frames`: the paper's balanced traversability set (n traversable + n
   untraversable frames just before a collision, fall or person contact) from held-out buildings.
 - :class:`GoStanfordDataset`: the released GO-Stanford folders of 128x128 JPEGs.
@@ -129,6 +130,32 @@ class FrameDataset(Dataset):
 
     def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
         return {"image": to_float(self.images[i]), "label": torch.tensor(bool(self.labels[i]))}
+
+
+class FloorFrames(Dataset):
+    """Frames with their drivable-floor labels, from ``images`` (N, S, S, 3) uint8 and ``floor``
+    (N, S, S) bool arrays: items ``{"image": (3, S, S) in [-1, 1], "floor": (S, S) bool}``."""
+
+    def __init__(self, images: np.ndarray, floor: np.ndarray) -> None:
+        if images.shape[:3] != floor.shape:
+            raise ValueError(f"images {images.shape} and floor {floor.shape} must share (N, S, S)")
+        self.images, self.floor = np.asarray(images, np.uint8), np.asarray(floor, bool)
+
+    @classmethod
+    def from_episodes(cls, root: str, kinds: Sequence[str] | str, split: str,
+                      stride: int = 1) -> FloorFrames:
+        """Every ``stride``-th frame of the episodes of ``kinds`` in ``split``."""
+        eps = [load_episode(p) for p in episode_files(root, kinds, split)]
+        if not eps:
+            raise ValueError(f"no episodes of {kinds} in split {split!r} under {root!r}")
+        return cls(np.concatenate([e["images"][::stride] for e in eps]),
+                   np.concatenate([e["floor"][::stride] for e in eps]))
+
+    def __len__(self) -> int:
+        return len(self.floor)
+
+    def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
+        return {"image": to_float(self.images[i]), "floor": torch.from_numpy(self.floor[i])}
 
 
 def balanced_targets(episodes: Sequence[dict[str, np.ndarray]], per_class: int, before: int = 4,

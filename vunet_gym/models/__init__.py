@@ -12,6 +12,7 @@ from vunet_gym.models.baselines import (
     build_dnet_variant,
 )
 from vunet_gym.models.dnet import DNet, DNetParts
+from vunet_gym.models.floornet import FloorNetModel
 from vunet_gym.models.gonet import GONetFeatures, GONetModel
 from vunet_gym.models.snet import SNet
 from vunet_gym.models.vunet import VUNetModel
@@ -22,6 +23,7 @@ __all__ = [
     "DNet",
     "DNetParts",
     "DepthThresholdClassifier",
+    "FloorNetModel",
     "GONetFeatures",
     "GONetModel",
     "OpticalFlowExtrapolation",

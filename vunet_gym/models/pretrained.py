@@ -1,4 +1,5 @@
-"""User-facing VUNet and GONet: validated inputs, pretrained weights, fast CPU inference.
+"""User-facing VUNet, GONet and FloorNet: validated inputs, pretrained weights, fast CPU
+inference.
 
 Images at the edges are uint8 RGB (H, W, 3); inside the nets float NCHW in [-1, 1] with
 ``x = (u - 128) / 128`` (the authors' scaling). Twists are [v m/s, omega rad/s].
@@ -24,6 +25,7 @@ from torch import nn
 
 from vunet_gym.files import atomic_path, write_text
 from vunet_gym.models.dnet import DNet
+from vunet_gym.models.floornet import FloorNetModel
 from vunet_gym.models.gonet import GONetModel, LSTMState
 from vunet_gym.models.images import to_model, to_uint8
 from vunet_gym.models.inference import bf16_supported, for_inference
@@ -47,7 +49,10 @@ TRAIN_COMMANDS = {
     "vunet": "vunet-gym train snet && vunet-gym train dnet",
     "gonet": "vunet-gym train gonet",
     "gonet-t": "vunet-gym train gonet-t",
+    "floornet": "vunet-gym train floornet",
 }
+FLOORNET_WIDTH = 16
+"""FloorNet's default width."""
 GONET_BATCH = 64  # images per GONet forward pass in traversability()
 
 Precision = Literal["auto", "bf16", "fp32"]
@@ -401,6 +406,61 @@ class GONet(_Pretrained[GONetModel]):
         with self._runner.running():
             probs, state = self._run_lstm(x, state)
         return probs.cpu().numpy(), state
+
+
+class FloorNet(_Pretrained[FloorNetModel]):
+    """Drivable-floor probabilities of front-lens frames (1 = floor the robot's footprint could
+    occupy), a dense traversability estimator trained on the simulator's per-pixel labels.
+
+    Args:
+        model: a trained ``FloorNetModel``; None builds an untrained one from ``width`` and
+            ``image_size``.
+        device, precision: as for ``VUNet``.
+    """
+
+    _name = "floornet"
+
+    def __init__(
+        self,
+        model: FloorNetModel | None = None,
+        *,
+        width: int = FLOORNET_WIDTH,
+        image_size: int = 128,
+        device: str | torch.device = "cpu",
+        precision: Precision = "auto",
+    ) -> None:
+        if model is None:
+            model = FloorNetModel(width, image_size)
+        self.image_size = model.config["image_size"]
+        super().__init__(model, device, precision)
+
+    @classmethod
+    def _build(cls, config: dict[str, Any]) -> FloorNetModel:
+        return FloorNetModel(**config)
+
+    def _config(self) -> dict[str, Any]:
+        return self.model.config
+
+    def probabilities(self, images: torch.Tensor) -> torch.Tensor:
+        """Tensor interface, no validation: (N, 3, S, S) in [-1, 1] -> (N, S, S) float32
+        probabilities on the device."""
+        r = self._runner
+        with r.running():
+            return torch.cat([torch.sigmoid(r.fast(r.put(chunk)))
+                              for chunk in images.split(GONET_BATCH)])
+
+    def floor(self, images: ArrayLike) -> np.ndarray:
+        """Drivable-floor probability of every pixel.
+
+        Args:
+            images: uint8 (N, H, W, 3) or (H, W, 3), or float (N, 3, H, W) in [-1, 1] (numpy or
+                torch), H = W = ``image_size``.
+
+        Returns:
+            (N, H, W) float32 numpy array in [0, 1].
+        """
+        x = _images(images, "images", self.image_size, batch=True)
+        return self.probabilities(x.tensor).cpu().numpy()
 
 
 def decision_latency(

@@ -1,4 +1,5 @@
-"""Training loops for SNet (and its variants), DNet (and its variants) and GONet; data-agnostic.
+"""Training loops for SNet (and its variants), DNet (and its variants), GONet and FloorNet;
+data-agnostic.
 
 A data set is any ``torch.utils.data.Dataset`` of *windows* of K consecutive frames::
 
@@ -38,8 +39,10 @@ from torch.utils.data import DataLoader, Dataset, RandomSampler
 from torch.utils.tensorboard import SummaryWriter
 from tqdm.auto import tqdm
 
+from vunet_gym.envs.lens import fisheye_directions
 from vunet_gym.files import atomic_path
 from vunet_gym.models.dnet import DNet
+from vunet_gym.models.floornet import FloorNetModel
 from vunet_gym.models.gonet import NZ, Discriminator, GONetModel
 from vunet_gym.models.snet import SNet
 from vunet_gym.models.warp import identity_grid
@@ -439,6 +442,63 @@ def train_dnet(
         return _mean_over(val, config, l1s)
 
     stage = _Stage("dnet", {"dnet": model}, {"dnet": opt}, step, validate, config.epochs)
+    return _run(stage, train, config)
+
+
+# --- FloorNet ---------------------------------------------------------------------------------
+
+
+@dataclass
+class FloorNetTrainConfig(TrainConfig):
+    """FloorNet on frames ``{"image": (3, S, S) in [-1, 1], "floor": (S, S) bool}``; horizontal
+    flips mirror image and label together."""
+
+    flip: bool = True
+
+
+def floor_iou(probabilities: torch.Tensor, floor: torch.Tensor, lens: torch.Tensor,
+              threshold: float = 0.5) -> tuple[float, float]:
+    """(intersection, union) pixel counts of ``probabilities`` > ``threshold`` and the label
+    ``floor`` (both (N, S, S)) over the ``lens`` (S, S) pixels."""
+    pred, true = (probabilities > threshold) & lens, floor.bool() & lens
+    return float((pred & true).sum()), float((pred | true).sum())
+
+
+def train_floornet(model: FloorNetModel, train: Dataset, val: Dataset,
+                   config: FloorNetTrainConfig) -> TrainResult:
+    """Train FloorNet with per-pixel binary cross-entropy over the lens circle (pixels outside
+    it are black in every frame and carry no label). Validation: 1 - IoU of the floor
+    (probability > 0.5) over the val frames, so lower is better."""
+    model.to(config.device)
+    size = model.config["image_size"]
+    lens = torch.from_numpy(fisheye_directions(size)[1]).to(config.device)
+    opt = torch.optim.Adam(model.parameters(), lr=config.lr)
+
+    def step(batch: Batch, gen: torch.Generator, _: int) -> dict[str, float]:
+        images, floor = batch["image"], batch["floor"].float()
+        if config.flip:
+            mask = (torch.rand(len(images), generator=gen) < 0.5).to(images.device)
+            images, floor = _flip(images, mask), _flip(floor, mask)
+        with _autocast(config):
+            logits = model(images)
+        loss = F.binary_cross_entropy_with_logits(logits[:, lens], floor[:, lens])
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        return {"bce": _num(loss)}
+
+    def validate() -> float:
+        inter = union = 0.0
+        with torch.no_grad(), _autocast(config):
+            for batch in _loader(val, config, None):
+                batch = _to(batch, config.device)
+                i, u = floor_iou(torch.sigmoid(model(batch["image"]).float()), batch["floor"],
+                                 lens)
+                inter, union = inter + i, union + u
+        return 1.0 - inter / max(union, 1.0)
+
+    stage = _Stage("floornet", {"floornet": model}, {"floornet": opt}, step, validate,
+                   config.epochs)
     return _run(stage, train, config)
 
 

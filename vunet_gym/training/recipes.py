@@ -16,6 +16,11 @@ replace them). DNet and GONet-t read the SNet and GONet they build on from the s
   traversable training frames; the classifier, at lr 1e-4, on a smaller balanced labelled set
   drawn from every ``LABELLED_STRIDE``-th training frame, with early stopping on a balanced
   draw of the validation frames).
+- ``floornet``: the dense drivable-floor estimator, on the real frames of ``gs2``, ``gs3`` and
+  ``ped`` (``FLOOR_KINDS`` strides) and on VUNet's predictions 1..4 steps ahead along the
+  executed commands from every ``FUTURE_STRIDE``-th frame of ``gs2`` and ``ped``, each with the
+  simulator's true label of that future frame, so it learns to read VUNet's blur (the VUNet is
+  the one in the weights folder, else the shipped one; the card records its digest).
 - ``gonet-t``: GONet-t, the LSTM classifier alone on the trained ``gonet``'s generator, inverse
   generator and discriminator (the authors' GONet-t shares them), on windows of
   ``GONET_T_WINDOW`` consecutive frames (every ``LABELLED_STRIDE``-th start, balanced on the
@@ -31,18 +36,35 @@ from typing import Any
 
 import numpy as np
 import torch
-from torch.utils.data import Subset
+from torch.utils.data import ConcatDataset, Subset
+from tqdm.auto import tqdm
 
-from vunet_gym.datasets.readers import WindowDataset
-from vunet_gym.models import SNET_VARIANTS, GONetModel, VUNetModel, build_dnet_variant
-from vunet_gym.models.pretrained import DEFAULT_WIDTH, GONET_WIDTH, GONet, VUNet
-from vunet_gym.provenance import WEIGHTS_DIR, git_commit, weights_digest
+from vunet_gym.datasets.readers import FloorFrames, WindowDataset, episode_files, load_episode
+from vunet_gym.models import (
+    SNET_VARIANTS,
+    FloorNetModel,
+    GONetModel,
+    VUNetModel,
+    build_dnet_variant,
+)
+from vunet_gym.models.images import to_float, to_uint8
+from vunet_gym.models.pretrained import (
+    DEFAULT_WIDTH,
+    FLOORNET_WIDTH,
+    GONET_WIDTH,
+    FloorNet,
+    GONet,
+    VUNet,
+)
+from vunet_gym.provenance import WEIGHTS_DIR, git_commit, shipped_weights, weights_digest
 from vunet_gym.training.loops import (
     DNetTrainConfig,
+    FloorNetTrainConfig,
     GONetTrainConfig,
     SNetTrainConfig,
     TrainResult,
     train_dnet,
+    train_floornet,
     train_gonet,
     train_gonet_classifier,
     train_snet,
@@ -52,7 +74,9 @@ SNET_FAMILY = {"snet": "ed+s", "ed": "ed", "ed+gan": "ed+gan", "unet": "unet",
                "unet+gan": "unet+gan", "unet+s": "unet+s"}
 DNET_FAMILY = {"dnet": "unet+s+m", "dnet-ed+s+m": "ed+s+m", "dnet-unet+s": "unet+s",
                "dnet-ed+s": "ed+s"}
-NAMES = (*SNET_FAMILY, *DNET_FAMILY, "gonet", "gonet-t")
+NAMES = (*SNET_FAMILY, *DNET_FAMILY, "gonet", "gonet-t", "floornet")
+FLOOR_KINDS = {"gs2": 1, "gs3": 4, "ped": 2}  # FloorNet's real frames: kind -> frame stride
+FUTURE_KINDS, FUTURE_STRIDE, FUTURE_STEPS = ("gs2", "ped"), 3, 4  # its VUNet-predicted frames
 LABELLED_STRIDE = 2
 GONET_T_WINDOW = 6  # frames t-5 .. t: what evaluate's 4-steps-ahead targets hold
 
@@ -94,6 +118,31 @@ def _balanced(data: WindowDataset, seed: int) -> Subset:
     return Subset(data, np.sort(keep).tolist())
 
 
+def future_frames(vunet: VUNet, root: str, kinds: tuple[str, ...], split: str, stride: int,
+                  steps: int, progress: bool = False, batch: int = 32) -> FloorFrames:
+    """VUNet's predictions of frames t+1 .. t+``steps`` from frames t-1, t, the measured twist
+    between them and the executed commands, for every ``stride``-th t of the episodes of
+    ``kinds`` in ``split``, labelled with the true floor of each predicted frame."""
+    starts, eps = [], [load_episode(f) for f in episode_files(root, kinds, split)]
+    for e, ep in enumerate(eps):
+        starts += [(e, t) for t in range(1, len(ep["images"]) - steps, stride)]
+    images, floor = [], []
+    for i in tqdm(range(0, len(starts), batch), desc=f"VUNet futures ({split})", leave=False,
+                  disable=not progress):
+        chunk = starts[i:i + batch]
+        prev = to_float(np.stack([eps[e]["images"][t - 1] for e, t in chunk]))
+        cur = to_float(np.stack([eps[e]["images"][t] for e, t in chunk]))
+        prev_twist = torch.from_numpy(np.stack([eps[e]["odom_twist"][t - 1] for e, t in chunk]))
+        twists = torch.from_numpy(np.stack([eps[e]["twist"][t:t + steps] for e, t in chunk]))
+        pred = vunet.rollout(prev, cur, prev_twist.float(), twists.float()[:, None])[:, 0]
+        images.append(to_uint8(pred.flatten(0, 1)))
+        floor.append(np.stack([eps[e]["floor"][t + 1:t + 1 + steps] for e, t in chunk])
+                     .reshape(-1, *eps[0]["floor"].shape[1:]))
+    if not images:
+        raise ValueError(f"no window of {steps + 2} frames in {kinds} {split!r} under {root!r}")
+    return FloorFrames(np.concatenate(images), np.concatenate(floor))
+
+
 def default_weights_dir(runs: str | Path, publish: bool = False) -> Path:
     """Where ``vunet-gym train`` saves weights: ``RUNS/weights``, or the shipped folder when
     ``publish``."""
@@ -127,7 +176,7 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
     if gan_epochs is not None and name != "gonet":
         raise ValueError(f"gan_epochs applies to gonet only (its GAN stage), not to {name!r}")
     if width is None:
-        width = GONET_WIDTH if name == "gonet" else DEFAULT_WIDTH
+        width = {"gonet": GONET_WIDTH, "floornet": FLOORNET_WIDTH}.get(name, DEFAULT_WIDTH)
     torch.manual_seed(seed)
     out_dir = Path(runs) / name
     common = dict(out_dir=out_dir, epochs=epochs, batch_size=batch_size, lr=lr, seed=seed,
@@ -145,6 +194,22 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
         results = {"snet": train_snet(snet, train, val, config)}
         card = _card(name, data, kinds, results, config, len(train))
         VUNet(VUNetModel(snet, None)).save_pretrained(path, card)
+    elif name == "floornet":
+        vunet_file = weights_file("dnet", weights_dir)
+        vunet_file = vunet_file if vunet_file.is_file() else shipped_weights("vunet")
+        vunet = VUNet.from_pretrained(vunet_file, precision="fp32")
+        kinds = sorted(FLOOR_KINDS)
+        train, val = (ConcatDataset(
+            [FloorFrames.from_episodes(data, k, s, stride) for k, stride in FLOOR_KINDS.items()]
+            + [future_frames(vunet, data, FUTURE_KINDS, s, FUTURE_STRIDE, FUTURE_STEPS,
+                             progress)]) for s in ("train", "val"))
+        model = FloorNetModel(width, 128)
+        config = FloorNetTrainConfig(**common, identity=identity | {
+            "kinds": kinds, "frames": len(train), "vunet": weights_digest(vunet_file)})
+        results = {"floornet": train_floornet(model, train, val, config)}
+        card = _card(name, data, kinds, results, config, len(train))
+        card["vunet"] = {"file": vunet_file.name, "sha256": weights_digest(vunet_file)}
+        FloorNet(model).save_pretrained(path, card)
     elif name in DNET_FAMILY:
         kinds = ["gs3"]
         snet_file = _base_weights("snet", weights_dir, name)

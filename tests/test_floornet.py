@@ -1,0 +1,96 @@
+"""FloorNet (the dense drivable-floor estimator) and the footprint geometry: API contract, bad
+inputs, the swept footprint against the camera model, and the training recipe end to end."""
+
+import numpy as np
+import pytest
+import torch
+
+from vunet_gym import FloorNet
+from vunet_gym.envs.constants import CAMERA_HEIGHT, CONTROL_PERIOD, ROBOT_RADIUS
+from vunet_gym.envs.lens import project_fisheye
+from vunet_gym.models.footprint import (
+    LOOKAHEAD,
+    footprint_scores,
+    pose_after,
+    swept_masks,
+    warp_floor_map,
+)
+
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+
+
+def pixel(x: float, y: float) -> tuple[int, int]:
+    """(row, col) of the lens pixel seeing the floor point (x forward, y left) metres."""
+    u, v = project_fisheye(np.array([x, y, -CAMERA_HEIGHT]))
+    return int(round(v)), int(round(u))
+
+
+def test_floor_probabilities_contract_and_bad_inputs():
+    torch.manual_seed(0)
+    net = FloorNet(width=4, precision="fp32")
+    frames = np.random.default_rng(0).integers(0, 256, (3, 128, 128, 3), dtype=np.uint8)
+    p = net.floor(frames)
+    assert p.shape == (3, 128, 128) and p.dtype == np.float32
+    assert ((p >= 0) & (p <= 1)).all()
+    np.testing.assert_allclose(net.floor(frames[1]), p[1:2], atol=1e-6)  # one frame = a batch
+    floats = torch.from_numpy(frames).permute(0, 3, 1, 2).float() / 128 - 1.0
+    np.testing.assert_allclose(net.floor(floats.numpy()), p, atol=1e-5)
+    for bad, match in ((frames[:, :64], "shape"), (frames.astype(np.float32), "shape"),
+                       (np.zeros((0, 128, 128, 3), np.uint8), "empty"), ([1, 2], "must be")):
+        with pytest.raises(ValueError, match=match):
+            net.floor(bad)
+
+
+def test_a_floor_marker_ahead_lands_in_the_swept_footprint():
+    """Straight at 0.5 m/s: the disc covers 0.167 m + LOOKAHEAD of new floor; a marker 0.25 m
+    ahead of the centre is inside, one 0.6 m ahead and one 0.35 m to the side are not, and the
+    floor under the robot now is excluded."""
+    straight, left, spot = swept_masks(np.array([[0.5, 0.0], [0.5, 1.0], [0.0, 1.0]]))
+    reach = 0.5 * CONTROL_PERIOD + LOOKAHEAD + ROBOT_RADIUS
+    assert straight[pixel(0.25, 0.0)] and straight[pixel(reach - 0.04, 0.0)]
+    assert not straight[pixel(reach + 0.05, 0.0)] and not straight[pixel(0.6, 0.0)]
+    assert not straight[pixel(0.2, 0.35)] and not straight[pixel(0.1, 0.0)]
+    assert straight[pixel(0.2, 0.15)] and straight[pixel(0.2, -0.15)]  # the disc's width
+    assert left[pixel(0.2, 0.12)].item() and left.sum() > 0  # a left turn sweeps the left
+    assert left[:, :64].sum() > left[:, 64:].sum()  # image left = the robot's left
+    assert not spot.any()  # turning on the spot sweeps no new floor
+
+
+def test_footprint_scores_ignore_what_lies_beside_the_path():
+    masks = swept_masks(np.array([[0.5, 0.0], [0.0, 0.5]]))
+    floor = np.ones((128, 128), np.float32)
+    r, c = pixel(0.25, 0.45)  # an obstacle beside the path
+    floor[r - 3:r + 4, c - 3:c + 4] = 0.0
+    scores = footprint_scores(np.stack([floor, floor])[:, None], masks)
+    assert scores.shape == (2, 1) and scores[0, 0] == 1.0 and scores[1, 0] == 1.0
+    r, c = pixel(0.25, 0.0)  # the same obstacle on the path
+    floor[r - 3:r + 4, c - 3:c + 4] = 0.0
+    assert footprint_scores(floor[None, None], masks[:1])[0, 0] == 0.0
+
+
+def test_warping_the_floor_map_follows_the_robot():
+    """A marker 1.0 m ahead is 0.5 m ahead after driving 0.5 m straight."""
+    floor = np.zeros((128, 128), np.float32)
+    r, c = pixel(1.0, 0.0)
+    floor[r - 1:r + 2, c - 1:c + 2] = 1.0
+    pose = pose_after(np.array([0.5, 0.0]), 3)
+    np.testing.assert_allclose(pose, [0.5, 0.0, 0.0])
+    warped = warp_floor_map(floor, pose[None])[0]
+    assert warped[pixel(0.5, 0.0)] > 0.5 and warped[pixel(1.0, 0.0)] < 0.5
+
+
+def test_train_floornet_recipe_on_generated_data(tmp_path):
+    from vunet_gym.datasets.generate import GenConfig, generate
+    from vunet_gym.training.recipes import train_model
+
+    data = str(tmp_path / "data")
+    for kind in ("gs2", "gs3", "ped"):
+        generate(GenConfig(kind, data, episodes=7, steps=8, buildings=7, seed=2),
+                 progress=False, splits=("train", "val"))
+    card = train_model("floornet", data, runs=str(tmp_path / "runs"), width=4, epochs=1,
+                       batch_size=8, max_steps_per_epoch=2, lr=1e-3, progress=False)
+    assert card["weights"].endswith("runs/weights/floornet.safetensors")
+    assert card["vunet"]["file"] == "vunet.safetensors"  # the shipped VUNet's predictions
+    assert 0.0 <= card["training"]["floornet"]["best_val"] <= 1.0
+    p = FloorNet.from_pretrained(card["weights"]).floor(np.zeros((1, 128, 128, 3), np.uint8))
+    assert p.shape == (1, 128, 128)

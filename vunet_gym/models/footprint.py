@@ -1,0 +1,127 @@
+"""The robot's swept footprint in the front-lens image, from the known camera model, and what a
+drivable-floor map says about it. Plain NumPy.
+
+Geometry: the equidistant front lens (:mod:`vunet_gym.envs.lens`) sits ``CAMERA_HEIGHT`` above
+the centre of the robot's disc, looking along +x; the floor is the plane z = 0. A twist
+[v m/s, omega rad/s] held for one control period moves the disc along a circular arc (unicycle).
+
+- :func:`floor_points`: the floor point (robot frame, metres) each lens pixel sees.
+- :func:`swept_masks`: for each twist, the pixels whose floor point the disc (radius
+  ``ROBOT_RADIUS`` + ``FOOTPRINT_MARGIN``) covers while driving ``v * dt + LOOKAHEAD`` metres of
+  arc, outside the disc it covers now (that floor is under the robot already). Driving on the
+  spot or backwards sweeps no floor ahead: an empty mask.
+- :func:`footprint_scores`: a map's traversable probability for a footprint: the
+  ``QUANTILE``-quantile of its floor probabilities over the mask's pixels (a few non-floor
+  pixels anywhere in the footprint make it unsafe; things beside it do not count), 1 for an
+  empty mask.
+- :func:`warp_floor_map`: the map seen from the poses a twist sequence reaches, by reprojecting
+  the floor (a static, flat world): the geometric counterpart of VUNet's SNet warp.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import cv2
+import numpy as np
+
+from vunet_gym.envs.constants import (
+    CAMERA_HEIGHT,
+    CONTROL_PERIOD,
+    IMAGE_SIZE,
+    LENS_FOV_DEG,
+    ROBOT_RADIUS,
+)
+from vunet_gym.envs.lens import fisheye_directions, project_fisheye
+
+FOOTPRINT_MARGIN = 0.03  # metres added to the disc's radius
+LOOKAHEAD = 0.10  # metres of arc beyond one period's travel
+QUANTILE = 0.05
+_ARC_STEP = 0.02  # metres between the disc centres sampled along an arc
+
+
+@functools.lru_cache(maxsize=4)
+def floor_points(size: int = IMAGE_SIZE, fov_deg: float = LENS_FOV_DEG,
+                 height: float = CAMERA_HEIGHT) -> tuple[np.ndarray, np.ndarray]:
+    """((S, S, 2) float64 floor point (x forward, y left) in metres of each pixel's ray, in the
+    robot frame; (S, S) bool, True where the ray points down inside the lens circle)."""
+    dirs, valid = fisheye_directions(size, fov_deg)
+    down = valid & (dirs[..., 2] < -1e-6)
+    t = np.where(down, height / np.maximum(-dirs[..., 2], 1e-6), 0.0)
+    return dirs[..., :2] * t[..., None], down
+
+
+def arc_poses(twist: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+    """(n, 3) [x, y, yaw] reached after driving arc ``lengths`` (n,) metres with curvature
+    omega / v of ``twist`` (2,) [v m/s, omega rad/s], v > 0, from the origin."""
+    v, w = float(twist[0]), float(twist[1])
+    kappa = w / v
+    s = np.asarray(lengths, np.float64)
+    if abs(kappa) < 1e-6:
+        return np.stack([s, np.zeros_like(s), np.zeros_like(s)], axis=1)
+    return np.stack([np.sin(kappa * s) / kappa, (1 - np.cos(kappa * s)) / kappa, kappa * s], 1)
+
+
+def swept_masks(twists: np.ndarray, dt: float = CONTROL_PERIOD, size: int = IMAGE_SIZE,
+                fov_deg: float = LENS_FOV_DEG) -> np.ndarray:
+    """(N, S, S) bool: the pixels of the floor each twist of ``twists`` (N, 2) sweeps in one
+    period of ``dt`` s (module docstring)."""
+    points, down = floor_points(size, fov_deg)
+    p = points[down]  # (M, 2)
+    outside_now = np.hypot(p[:, 0], p[:, 1]) > ROBOT_RADIUS
+    reach = ROBOT_RADIUS + FOOTPRINT_MARGIN
+    masks = np.zeros((len(twists), size, size), bool)
+    for i, twist in enumerate(np.asarray(twists, np.float64).reshape(-1, 2)):
+        if twist[0] <= 1e-3:
+            continue
+        length = twist[0] * dt + LOOKAHEAD
+        centres = arc_poses(twist, np.linspace(0.0, length, int(np.ceil(length / _ARC_STEP)) + 1))
+        near = np.zeros(len(p), bool)
+        for cx, cy, _ in centres:
+            near |= (p[:, 0] - cx) ** 2 + (p[:, 1] - cy) ** 2 <= reach**2
+        masks[i][down] = near & outside_now
+    return masks
+
+
+def footprint_scores(maps: np.ndarray, masks: np.ndarray, quantile: float = QUANTILE) -> np.ndarray:
+    """Traversable probability of footprints: ``maps`` (R, K, S, S) floor probabilities in
+    [0, 1] (K maps per row), ``masks`` (R, S, S) one footprint per row -> (R, K), the
+    ``quantile`` of each map over its row's mask (1 where the mask is empty)."""
+    maps = np.asarray(maps, np.float32)
+    out = np.ones(maps.shape[:2], np.float32)
+    for r, mask in enumerate(masks):
+        if mask.any():
+            out[r] = np.quantile(maps[r][:, mask], quantile, axis=1)
+    return out
+
+
+def pose_after(twist: np.ndarray, periods: int, dt: float = CONTROL_PERIOD) -> np.ndarray:
+    """(3,) [x, y, yaw] after holding ``twist`` [v, omega] for ``periods`` periods of ``dt``."""
+    v, w = float(twist[0]), float(twist[1])
+    t = periods * dt
+    if abs(w) < 1e-9:
+        return np.array([v * t, 0.0, 0.0])
+    return np.array([v / w * np.sin(w * t), v / w * (1 - np.cos(w * t)), w * t])
+
+
+def warp_floor_map(floor: np.ndarray, poses: np.ndarray, size: int = IMAGE_SIZE,
+                   fov_deg: float = LENS_FOV_DEG, height: float = CAMERA_HEIGHT,
+                   unseen: float = 0.0) -> np.ndarray:
+    """The floor map (S, S) of the current view reprojected into the views from ``poses``
+    (K, 3) [x, y, yaw] (robot frame now): (K, S, S) float32. Pixels whose floor point the
+    current view does not see (behind the lens, or not a floor ray) get ``unseen``."""
+    points, down = floor_points(size, fov_deg, height)
+    c0 = (size - 1) / 2.0
+    out = np.full((len(poses), size, size), unseen, np.float32)
+    src = np.asarray(floor, np.float32)
+    for k, (x, y, yaw) in enumerate(np.asarray(poses, np.float64)):
+        c, s = np.cos(yaw), np.sin(yaw)
+        px = x + c * points[..., 0] - s * points[..., 1]
+        py = y + s * points[..., 0] + c * points[..., 1]
+        rays = np.stack([px, py, np.full_like(px, -height)], axis=-1)
+        uv = project_fisheye(rays, size, fov_deg).astype(np.float32)
+        inside = down & (np.hypot(uv[..., 0] - c0, uv[..., 1] - c0) <= size / 2.0 - 0.5)
+        warped = cv2.remap(src, uv[..., 0], uv[..., 1], cv2.INTER_LINEAR,
+                           borderMode=cv2.BORDER_CONSTANT, borderValue=unseen)
+        out[k] = np.where(inside, warped, unseen)
+    return out
