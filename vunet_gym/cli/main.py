@@ -8,14 +8,21 @@ import sys
 
 
 def _demo(args: argparse.Namespace) -> None:
-    from vunet_gym.apps.demo import run_demo
+    from vunet_gym.apps.demo import DEMO_BUILDING, DEMO_SEED, run_demo
 
-    s = run_demo(args.out, steps=args.steps, seed=args.seed, driver=args.driver)
-    print(f"demo: {s['steps']} steps of a {s['driver']} teleoperator under the multi-path VUNet "
-          f"shield in {s['episodes']} episode(s): {s['interventions']} intervention(s), "
-          f"{s['stops']} stop decision(s), {s['collisions']} collision(s), {s['falls']} fall(s), "
-          f"{s['goals']} goal(s) reached")
+    s = run_demo(args.out, steps=args.steps, driver=args.driver,
+                 seed=DEMO_SEED if args.seed is None else args.seed,
+                 building=DEMO_BUILDING if args.building is None else args.building)
+    end = {"goal": "at the goal", "collision": "in a collision", "fall": "in a fall",
+           "steps": "at the step limit"}[s["end"]]
+    print(f"demo: a {s['driver']} teleoperator under the multi-path VUNet shield in building "
+          f"{s['building']} (seed {s['seed']}), {s['steps']} periods ({s['seconds']:.1f} s), "
+          f"ended {end}: {s['steers']} steer(s) + {s['stops']} stop(s) = "
+          f"{s['interventions']} intervention(s), {s['alarms']} alarm(s), "
+          f"{s['collisions']} collision(s), {s['falls']} fall(s), {s['goals']} goal(s) reached, "
+          f"{s['distance_m']:.1f} m driven")
     print(f"video: {s['video']}")
+    print(f"gif:   {s['gif']}")
     print(f"fig7:  {s['fig7_png']}")
     print(f"views: {s['views_png']}")
 
@@ -107,14 +114,20 @@ def build_parser() -> argparse.ArgumentParser:
         "Units: metres, seconds, radians; twists are [v m/s, omega rad/s].")
     sub = parser.add_subparsers(dest="command", required=True)
 
-    demo = sub.add_parser("demo", help="a shielded teleop episode among crossing people with "
-                          "the shipped weights: video, Fig. 7-like PNG, camera views")
+    demo = sub.add_parser("demo", help="a shielded commuter among crossing people with the "
+                          "shipped weights: video, GIF, Fig. 7-like PNG, camera views")
     demo.add_argument("--out", default="out/demo", help="output folder (default: out/demo)")
     demo.add_argument("--steps", type=int, default=90,
-                      help="control periods of 1/3 s to drive (default: 90 = 30 s)")
-    demo.add_argument("--seed", type=int, default=0, help="episode seed (default: 0)")
-    demo.add_argument("--driver", default="reckless", choices=["careful", "reckless", "noisy"],
-                      help="scripted teleoperator (default: reckless)")
+                      help="most control periods of 1/3 s to drive; the episode also ends at "
+                      "the goal or on a collision or fall (default: 90 = 30 s)")
+    demo.add_argument("--seed", type=int, default=None,
+                      help="reset seed: start pose, goal, people (default: the demo scene's)")
+    demo.add_argument("--building", type=int, default=None,
+                      help="building seed (default: the demo scene's)")
+    demo.add_argument("--driver", default="commuter",
+                      choices=["commuter", "careful", "reckless", "noisy"],
+                      help="scripted teleoperator; commuter: full speed along the shortest path "
+                      "to the goal, ignoring people (default: commuter)")
     demo.set_defaults(func=_demo)
 
     gen = sub.add_parser("generate", help="generate a synthetic GO-Stanford-style data set "
@@ -148,8 +161,9 @@ def build_parser() -> argparse.ArgumentParser:
     train = sub.add_parser("train", help="train a model on the generated data and save its "
                            "safetensors weights + JSON card (resumable: rerun to continue)")
     train.add_argument("name", choices=NAMES, help="snet (ED+S), dnet (U-net+S+M, needs snet), "
-                       "gonet, gonet-t (GONet-t's LSTM classifier on the trained gonet), or a "
-                       "baseline of Tables I/II")
+                       "gonet, gonet-t (GONet-t's LSTM classifier on the trained gonet), "
+                       "floornet (the dense drivable-floor estimator, on real frames and VUNet's "
+                       "predictions), or a baseline of Tables I/II")
     train.add_argument("--data", default="data", help="data set folder (default: data)")
     train.add_argument("--runs", default="runs", help="checkpoints and TensorBoard logs go in "
                        "RUNS/NAME (default: runs)")
@@ -163,7 +177,8 @@ def build_parser() -> argparse.ArgumentParser:
                        help="start afresh instead of resuming RUNS/NAME's checkpoints (a resume "
                        "with other settings is refused and names them)")
     train.add_argument("--width", type=int, default=None, help="first-layer channels "
-                       "(default: 16 for gonet, 8 for the others; the paper: 64; gonet-t: gonet's)")
+                       "(default: 16 for gonet and floornet, 8 for the others; the paper: 64; "
+                       "gonet-t: gonet's)")
     train.add_argument("--epochs", type=int, default=10, help="epochs (default: 10)")
     train.add_argument("--gan-epochs", type=int, default=None,
                        help="gonet: epochs of the GAN stage (default: --epochs; the inverse "

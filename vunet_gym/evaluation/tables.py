@@ -15,6 +15,11 @@ folder (default: the shipped ones). Conventions:
 - Kinect: the depth threshold (fit on the validation split) applied to the current depth image.
 - GONet-t (when ``gonet-t.safetensors`` is in the weights folder): the same targets scored at
   frame t after the LSTM ran over frames t-5 .. t from a fresh state.
+- FloorNet (when ``floornet.safetensors`` is there): the same targets scored by FloorNet's map
+  of the frame (real, or VUNet's k-step prediction) over the one-bit label's own footprint
+  (:func:`vunet_gym.models.footprint.label_mask`); and the per-step IoU of the future floor
+  maps, FloorNet on VUNet's frames against the current map warped
+  (:mod:`vunet_gym.evaluation.floor_maps`).
 """
 
 from __future__ import annotations
@@ -31,11 +36,13 @@ from tqdm import tqdm
 
 from vunet_gym import files
 from vunet_gym.datasets.readers import balanced_targets, episode_files, load_episode
+from vunet_gym.evaluation.floor_maps import future_map_iou
 from vunet_gym.evaluation.metrics import l1, ssim
 from vunet_gym.media import strip, write_png
 from vunet_gym.models import DepthThresholdClassifier, OpticalFlowExtrapolation, VUNetModel
+from vunet_gym.models.footprint import footprint_scores, label_mask
 from vunet_gym.models.images import to_float, to_uint8
-from vunet_gym.models.pretrained import GONet, VUNet
+from vunet_gym.models.pretrained import FloorNet, GONet, VUNet
 from vunet_gym.provenance import WEIGHTS_DIR
 from vunet_gym.training.recipes import weights_file
 
@@ -108,6 +115,13 @@ class Models:
         self.gonet = GONet.from_pretrained(self.dir / "gonet.safetensors")
         gonet_t = self.dir / "gonet-t.safetensors"
         self.gonet_t = GONet.from_pretrained(gonet_t) if gonet_t.is_file() else None
+        floornet = self.dir / "floornet.safetensors"
+        self.floornet = FloorNet.from_pretrained(floornet) if floornet.is_file() else None
+
+    def floor_traversability(self, images: np.ndarray) -> np.ndarray:
+        """(N,) FloorNet's score of the one-bit label's footprint in uint8 frames (N, S, S, 3)."""
+        maps = self.floornet.floor(images)
+        return footprint_scores(maps[:, None], np.broadcast_to(label_mask(), maps.shape))[:, 0]
 
     def _file(self, name: str) -> VUNet:
         if name not in self._cache:
@@ -158,7 +172,8 @@ def evaluate(root: str, out: str, weights_dir: Path = WEIGHTS_DIR, per_class: in
             picks, _ = balanced_targets(eps, n, min_t=5, seed=seed)
             trav[name] = {k: _targets(eps, picks, k) for k in (1, 2, 3, 4)}
     results: dict = {"table1": {}, "table2": {}, "future": {}, "gonet_real": {},
-                     "gonet_t_real": {}, "counts": {
+                     "gonet_t_real": {}, "floornet_real": {}, "floornet_future": {},
+                     "floor_map_iou": {}, "counts": {
         "synthesis_frames": {k: len(v.labels) for k, v in synth.items()},
         "traversability_targets": {k: len(trav[k][1].labels) if k in trav else 0
                                    for k in trav_eps}}}
@@ -171,6 +186,9 @@ def evaluate(root: str, out: str, weights_dir: Path = WEIGHTS_DIR, per_class: in
         if models.gonet_t is not None:  # frames t-5 .. t through the LSTM from a fresh state
             p, _ = models.gonet_t.sequences(by_k[4].images)
             results["gonet_t_real"][name] = _accuracy(p[:, -1], t.labels)
+        if models.floornet is not None:
+            results["floornet_real"][name] = _accuracy(
+                models.floor_traversability(t.images[:, -1]), t.labels)
     kinect = _kinect(root, models, trav, seed)
     rows = [("(a) Kinect", None, None)] + TABLE2
     for label, snet, dnet in tqdm(rows, desc="Table II", disable=not progress):
@@ -196,6 +214,14 @@ def evaluate(root: str, out: str, weights_dir: Path = WEIGHTS_DIR, per_class: in
             missed = float(np.mean(p[~t.labels] > 0.7)) if (~t.labels).any() else float("nan")
             rows_k[k] = {"accuracy": _accuracy(p, t.labels), "missed_untraversable_p07": missed}
         results["future"][name] = rows_k
+        if models.floornet is not None:
+            results["floornet_future"][name] = {
+                k: _accuracy(models.floor_traversability(predict(vunet, t)[:, -1]), t.labels)
+                for k, t in by_k.items()}
+    if models.floornet is not None:
+        for name, kinds in (("gs2", ("gs2",)), ("people", ("gs3-moving", "ped"))):
+            results["floor_map_iou"][name] = future_map_iou(root, vunet, models.floornet, kinds,
+                                                            progress=progress)
     _figures(models, synth, out)
     files.write_json(os.path.join(out, "tables.json"), results)
     files.write_text(os.path.join(out, "tables.md"), format_tables(results))
@@ -274,6 +300,21 @@ def format_tables(results: dict) -> str:
     if results.get("gonet_t_real"):
         lines += ["", "GONet-t on the actual frames (frames t-5 .. t, fresh LSTM state): "
                   + ", ".join(f"{k} {v:.3f}" for k, v in results["gonet_t_real"].items())]
+    if results.get("floornet_real"):
+        lines += ["", "### FloorNet: the label's footprint on its floor map (same picks)", "",
+                  "| set | real frames | k=1 | k=2 | k=3 | k=4 (VUNet's predictions) |",
+                  "|---|---|---|---|---|---|"]
+        for name, real in results["floornet_real"].items():
+            by_k = results["floornet_future"][name]
+            lines.append(f"| {name} | {real:.3f} | "
+                         + " | ".join(f"{by_k[k]:.3f}" for k in sorted(by_k)) + " |")
+        lines += ["", "### Future floor maps: IoU against the true future labels", "",
+                  "| set | frames | way | k=0 (real) | k=1 | k=2 | k=3 | k=4 |",
+                  "|---|---|---|---|---|---|---|---|"]
+        for name, r in results["floor_map_iou"].items():
+            for way in ("vunet", "warp"):
+                lines.append(f"| {name} | {r['frames']} | {way} | {r['real']:.3f} | "
+                             + " | ".join(f"{x:.3f}" for x in r[way]) + " |")
     lines += ["", "Counts: " + json.dumps(results["counts"])]
     kin = results["table2"].get("(a) Kinect", {})
     if "threshold_m" in kin:

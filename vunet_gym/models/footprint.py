@@ -14,6 +14,9 @@ the centre of the robot's disc, looking along +x; the floor is the plane z = 0. 
   ``QUANTILE``-quantile of its floor probabilities over the mask's pixels (a few non-floor
   pixels anywhere in the footprint make it unsafe; things beside it do not count), 1 for an
   empty mask.
+- :func:`label_mask`: the pixels of the one-bit label's footprint (the robot's width, from its
+  centre to ``LABEL_LOOKAHEAD`` beyond its front edge, straight ahead), so a floor map can be
+  scored on the same question GONet answers.
 - :func:`warp_floor_map`: the map seen from the poses a twist sequence reaches, by reprojecting
   the floor (a static, flat world): the geometric counterpart of VUNet's SNet warp.
 """
@@ -37,6 +40,8 @@ from vunet_gym.envs.lens import fisheye_directions, project_fisheye
 FOOTPRINT_MARGIN = 0.03  # metres added to the disc's radius
 LOOKAHEAD = 0.10  # metres of arc beyond one period's travel
 QUANTILE = 0.05
+LABEL_LOOKAHEAD = 0.6  # metres: envs.traversability.LOOKAHEAD, the one-bit label's
+_LABEL_MARGIN = 0.02  # metres beside the disc, as the label's
 _ARC_STEP = 0.02  # metres between the disc centres sampled along an arc
 
 
@@ -81,6 +86,17 @@ def swept_masks(twists: np.ndarray, dt: float = CONTROL_PERIOD, size: int = IMAG
             near |= (p[:, 0] - cx) ** 2 + (p[:, 1] - cy) ** 2 <= reach**2
         masks[i][down] = near & outside_now
     return masks
+
+
+@functools.lru_cache(maxsize=4)
+def label_mask(size: int = IMAGE_SIZE, fov_deg: float = LENS_FOV_DEG) -> np.ndarray:
+    """(S, S) bool: floor of the one-bit label's rectangle ahead, outside the disc the robot
+    covers now (module docstring)."""
+    points, down = floor_points(size, fov_deg)
+    x, y = points[..., 0], points[..., 1]
+    inside = (x >= 0) & (x <= ROBOT_RADIUS + LABEL_LOOKAHEAD)
+    inside &= np.abs(y) <= ROBOT_RADIUS + _LABEL_MARGIN
+    return down & inside & (np.hypot(x, y) > ROBOT_RADIUS)
 
 
 def footprint_scores(maps: np.ndarray, masks: np.ndarray, quantile: float = QUANTILE) -> np.ndarray:
