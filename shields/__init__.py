@@ -14,7 +14,7 @@ from importlib import import_module
 from typing import Any
 
 _EXPORTS = {
-    "MODES": "base", "Shield": "base",
+    "MODES": "base", "PredictionError": "base", "Shield": "base",
     "multipath_twists": "decision", "path_names": "decision", "riskiest_twist": "decision",
     "DepthShield": "depth_shield", "fit_depth_threshold": "depth_shield",
     "OracleShield": "oracle_shield",

@@ -10,8 +10,15 @@ A shield sits between a driver (teleoperator or policy) and the env. Each ``step
 3. decides (``decision.decide_*``), steps the env with the executed action, subtracts the
    optional intervention penalty from the reward and adds ``info["shield"]``.
 
-Fail safe: if scoring raises or returns NaN, the wrong shape, or values outside [0, 1], the shield
-stops (see ``decision.stop_action``) and reports the reason in ``info["shield"]["failure"]``.
+Fail safe, for genuine prediction failures only: if scoring raises one of ``PREDICTION_ERRORS``
+(what a numerical runtime raises: torch's RuntimeError, FloatingPointError, MemoryError; a
+shield's own ``PredictionError`` for unusable model outputs) or returns NaN, inf, the wrong shape
+or values outside [0, 1], the shield stops (see ``decision.stop_action``) and reports the reason
+in ``info["shield"]["failure"]``. Anything else is a configuration or programming error and
+propagates (also NotImplementedError and RecursionError, RuntimeErrors that are bugs): a silent
+permanent stop would hide it. Configuration is checked up front: the observation entries a shield
+reads (``Shield.observation_needs``) against the observation space at construction and against
+the observation at every reset, with a ValueError that names the entry and what to change.
 Reversing faster than ``max_reverse`` is stopped too: the camera cannot see behind.
 
 ``info["shield"]`` (deterministic, no wall-clock times): ``mode``; ``proposed`` and ``executed``
@@ -27,7 +34,7 @@ randomness (if any) comes from ``self.rng``, seeded from ``seed`` and the reset 
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, NamedTuple
 
 import gymnasium as gym
 import numpy as np
@@ -50,6 +57,63 @@ horizon, p(t) .. p(t + horizon); otherwise the shield stops. On the validation b
 11 of 30 with the stop window p(t), p(t + 1), at the same false stops (8.5-9.1 % against
 8.3-9.9 % of steps): steering along a path that is clear for two periods but blocked after
 them drove the robot into the next obstacle."""
+
+
+class PredictionError(RuntimeError):
+    """A predictor's output is unusable (e.g. of the wrong shape): the shield stops."""
+
+
+PREDICTION_ERRORS = (RuntimeError, FloatingPointError, MemoryError)
+"""Errors of a failed prediction, which the fail safe turns into a stop (torch raises
+RuntimeError, NumPy FloatingPointError under ``np.errstate``); all others propagate."""
+BUGS = (NotImplementedError, RecursionError)
+"""RuntimeErrors that are programming errors: they propagate."""
+
+
+class Entry(NamedTuple):
+    """An observation entry a shield reads: its shape (None: any length along that axis) and
+    dtype (a NumPy scalar type, or ``np.floating`` for any float)."""
+
+    shape: tuple[int | None, ...]
+    dtype: type[np.generic]
+
+    def describe(self) -> str:
+        """E.g. "of shape (128, 128, 3) uint8", "of shape (?, ?) float"."""
+        dims = ", ".join("?" if n is None else str(n) for n in self.shape)
+        dtype = "float" if self.dtype is np.floating else np.dtype(self.dtype).name
+        return f"of shape ({dims}{',' if len(self.shape) == 1 else ''}) {dtype}"
+
+    def fits(self, shape: tuple[int, ...], dtype: Any) -> bool:
+        """Whether an array or Box of ``shape`` and ``dtype`` is this entry."""
+        return (len(shape) == len(self.shape)
+                and all(n is None or n == m for n, m in zip(self.shape, shape, strict=True))
+                and np.issubdtype(dtype, self.dtype))
+
+
+def check_observations(value: gym.spaces.Space | dict, needs: dict[str, Entry], who: str,
+                       hint: str) -> None:
+    """ValueError unless ``value``, an observation space (a Dict) or an observation (a dict),
+    holds every entry of ``needs``; the message names ``who`` needs it and ``hint`` (what to
+    change)."""
+    if not needs:
+        return
+    space = isinstance(value, gym.spaces.Space)
+    source = "observation space" if space else "observation at reset"
+    items = value.spaces if isinstance(value, gym.spaces.Dict) else value
+    if not isinstance(items, dict):
+        raise ValueError(f"{who} needs Dict observations with {sorted(needs)}; the env's "
+                         f"{source} is {value!r}. {hint}")
+    for key, entry in needs.items():
+        if key not in items:
+            raise ValueError(f"{who} needs the observation {key!r} {entry.describe()}; the env's "
+                             f"{source} has only {sorted(items)}. {hint}")
+        item = items[key]
+        shape, dtype = getattr(item, "shape", None), getattr(item, "dtype", None)
+        if shape is None or dtype is None or not entry.fits(tuple(shape), dtype):
+            got = (f"of shape {tuple(shape)} {np.dtype(dtype).name}"
+                   if shape is not None and dtype is not None else f"a {type(item).__name__}")
+            raise ValueError(f"{who} needs the observation {key!r} {entry.describe()}; the env's "
+                             f"{source} gives one {got}. {hint}")
 
 
 def windows(mode: str, horizon: int = HORIZON, stop_steps: int | None = None,
@@ -124,7 +188,19 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self.rng = np.random.default_rng(seed)
         self._obs: dict[str, np.ndarray] | None = None
 
-    # ------------------------------------------------------------------ subclass hook
+    observation_hint = ""
+    """What to change when the env's observations miss ``observation_needs`` (error messages)."""
+
+    # ------------------------------------------------------------------ subclass hooks
+    def observation_needs(self) -> dict[str, Entry]:
+        """The observation entries the scores read (none here), checked against the observation
+        space by the subclass's constructor and against the observation at every reset."""
+        return {}
+
+    def _check_observations(self, value: gym.spaces.Space | dict) -> None:
+        check_observations(value, self.observation_needs(), type(self).__name__,
+                           self.observation_hint)
+
     def _probabilities(self, obs: dict[str, np.ndarray], twists: np.ndarray) -> np.ndarray:
         """Traversable probabilities (rows, H + 1) of the twist sequences ``twists``
         (rows, H, 2) [v m/s, omega rad/s] from the current observation."""
@@ -135,6 +211,7 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
         if seed is not None:
             self.rng = np.random.default_rng([self._seed, seed])
         obs, info = self.env.reset(seed=seed, options=options)
+        self._check_observations(obs)
         self._obs = obs
         return obs, info
 
@@ -201,7 +278,9 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
         shape = (len(twists), self.horizon + 1)
         try:
             p = np.asarray(self._probabilities(obs, twists), np.float32)
-        except Exception as e:  # noqa: BLE001  (fail safe: any prediction error means stop)
+        except BUGS:
+            raise
+        except PREDICTION_ERRORS as e:  # fail safe (module docstring)
             return np.full(shape, np.nan, np.float32), f"{type(e).__name__}: {e}"
         if p.shape != shape:
             return (np.full(shape, np.nan, np.float32),

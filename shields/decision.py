@@ -6,9 +6,10 @@ p(t + k), the view after holding the row's twist for k control periods. These fu
 the scores into the executed action; they know nothing about how the scores were made.
 
 Windows: a path is *unsafe* if one of p(t) .. p(t + stop_steps) is below ``p_min`` and *warns*
-if one of p(t + stop_steps + 1) .. p(t + horizon) is. Early warning uses the paper's
-``stop_steps`` = 2 (stop on p(t), p(t + 1), p(t + 2); alarm on p(t + 3), p(t + 4)). Multi-path
-steers into a path only if it is safe over p(t) .. p(t + steer_steps) (shields.base.windows).
+if one of p(t + stop_steps + 1) .. p(t + horizon) is; NaN and inf count as below (fail safe).
+Early warning uses the paper's ``stop_steps`` = 2 (stop on p(t), p(t + 1), p(t + 2); alarm on
+p(t + 3), p(t + 4)). Multi-path steers into a path only if it is safe over p(t) ..
+p(t + steer_steps) (shields.base.windows).
 
 Stopping sets the linear velocity to 0. With ``turn_on_stop`` (default) the proposed angular
 velocity is kept: the robot's disc turning about its own centre sweeps no new floor, and a driver
@@ -82,14 +83,19 @@ def stop_action(proposed: np.ndarray, turn_on_stop: bool) -> np.ndarray:
     return np.array([0.0, proposed[1] if turn_on_stop else 0.0], np.float32)
 
 
+def below(p: np.ndarray, p_min: float) -> np.ndarray:
+    """Elementwise: ``p`` below ``p_min``, or not finite (NaN, inf: no probability, fail safe)."""
+    return ~(np.isfinite(p) & (p >= p_min))
+
+
 def unsafe(p: np.ndarray, p_min: float, stop_steps: int) -> np.ndarray:
-    """(rows,) bool: some p(t) .. p(t + stop_steps) below ``p_min``; ``p`` is (rows, H + 1)."""
-    return np.any(p[:, : stop_steps + 1] < p_min, axis=1)
+    """(rows,) bool: some p(t) .. p(t + stop_steps) ``below`` ``p_min``; ``p`` is (rows, H + 1)."""
+    return np.any(below(p[:, : stop_steps + 1], p_min), axis=1)
 
 
 def warns(p: np.ndarray, p_min: float, stop_steps: int) -> np.ndarray:
-    """(rows,) bool: some p(t + stop_steps + 1) .. p(t + H) below ``p_min``."""
-    return np.any(p[:, stop_steps + 1:] < p_min, axis=1)
+    """(rows,) bool: some p(t + stop_steps + 1) .. p(t + H) ``below`` ``p_min``."""
+    return np.any(below(p[:, stop_steps + 1:], p_min), axis=1)
 
 
 def decide_early_warning(p: np.ndarray, proposed: np.ndarray, p_min: float, stop_steps: int,

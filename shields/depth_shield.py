@@ -25,7 +25,8 @@ import numpy as np
 
 from vunet_gym.envs.robot import CAMERA_HEIGHT, RADIUS
 from vunet_gym.envs.traversability import LOOKAHEAD
-from vunet_gym.shields.base import Shield
+from vunet_gym.envs.world_env import WorldEnv
+from vunet_gym.shields.base import Entry, Shield
 
 OBSTACLE_BAND = (0.05, 0.45)  # metres above the floor that the robot's body can hit
 DROP_BELOW = -0.05  # metres: a point this far below the floor is seen through a drop-off
@@ -137,9 +138,13 @@ class DepthShield(Shield):
         threshold: corridor length beyond the robot's front edge that must be free, metres
             (default 0.6 = the ground-truth label's; fit it with ``fit_depth_threshold``).
 
-    Uses ``obs["depth"]`` when the env was made with ``depth=True``; otherwise it renders the
-    depth view itself each step, with its own generator for the sensor noise.
+    Uses ``obs["depth"]`` (h, w) float metres when the observation space has it (the env made
+    with ``depth=True``); otherwise it renders the depth view itself each step, with its own
+    generator for the sensor noise. Either way ``env`` must wrap a vunet_gym world env (its depth
+    camera's field of view and control period).
     """
+
+    observation_hint = "Make the env with depth=True, or leave depth out of its observations."
 
     def __init__(self, env: gym.Env, mode: str = "multipath",
                  threshold: float = DEFAULT_THRESHOLD, **shield_kwargs: Any) -> None:
@@ -148,11 +153,22 @@ class DepthShield(Shield):
         super().__init__(env, mode, **shield_kwargs)
         if not threshold >= 0.0:
             raise ValueError(f"threshold must be >= 0 metres, got {threshold}")
+        if not isinstance(env.unwrapped, WorldEnv):
+            raise ValueError(f"DepthShield needs a vunet_gym world env (e.g. "
+                             f"gym.make('vunet_gym/Static-v0')) under its wrappers, got "
+                             f"{type(env.unwrapped).__name__}")
         self.threshold = threshold
+        space = env.observation_space
+        self.renders_depth = not (isinstance(space, gym.spaces.Dict) and "depth" in space.spaces)
+        self._check_observations(space)
+
+    def observation_needs(self) -> dict[str, Entry]:
+        """``depth`` (h, w) float metres, unless the shield renders it itself."""
+        return {} if self.renders_depth else {"depth": Entry((None, None), np.floating)}
 
     def depth_image(self, obs: dict[str, np.ndarray]) -> np.ndarray:
         """(h, w) metres: the observation's, or one rendered with the shield's generator."""
-        if "depth" in obs:
+        if not self.renders_depth:
             return obs["depth"]
         world = self.env.unwrapped
         camera, saved = world.camera, world.camera.rng

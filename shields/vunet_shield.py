@@ -1,17 +1,40 @@
-"""``VUNetShield``: the paper's camera-only shield, VUNet view synthesis scored by GONet."""
+"""``VUNetShield``: the paper's camera-only shield, VUNet view synthesis scored by GONet.
+
+Subprocesses: after ``os.fork`` torch runs one intra-op thread in the child (a hook this module
+registers on import). PyTorch's OpenMP runtime (GNU libgomp) is not fork-safe: once the parent has
+run a parallel op (loading the weights is one), a forked child's first parallel op waits forever
+for the parent's pool threads, which the child does not have. So Gymnasium's AsyncVectorEnv and
+SB3's SubprocVecEnv work under every start method (fork, forkserver, spawn), one thread per
+worker, as torch's DataLoader workers run; the parent must have imported this module (any use of
+``VUNetShield`` or ``make_shield`` in it does) before it forks.
+"""
 
 from __future__ import annotations
 
+import os
+import sys
 from typing import Any, Protocol
 
 import gymnasium as gym
 import numpy as np
 
-from vunet_gym.shields.base import Shield
+from vunet_gym.shields.base import Entry, PredictionError, Shield
+
+
+def _one_torch_thread() -> None:
+    """In a forked child: one torch intra-op thread, before any op (module docstring)."""
+    torch = sys.modules.get("torch")
+    if torch is not None:
+        torch.set_num_threads(1)
+
+
+os.register_at_fork(after_in_child=_one_torch_thread)
 
 
 class FuturePredictor(Protocol):
     """What the shield needs of ``vunet_gym.VUNet``."""
+
+    image_size: int  # side S of the square frames it takes, px
 
     def predict(self, prev: np.ndarray, cur: np.ndarray, prev_twist: np.ndarray,
                 twists: np.ndarray) -> np.ndarray:
@@ -21,6 +44,8 @@ class FuturePredictor(Protocol):
 
 class TraversabilityEstimator(Protocol):
     """What the shield needs of ``vunet_gym.GONet``."""
+
+    image_size: int  # side S of the square frames it takes, px
 
     def traversability(self, images: np.ndarray) -> np.ndarray:
         """uint8 (N, S, S, 3) -> (N,) probabilities in [0, 1], 1 = traversable."""
@@ -52,6 +77,9 @@ class VUNetShield(Shield):
     real frames are encoded once for every path, and all 1 + rows * horizon frames through one
     ``traversability`` call.
 
+    The env must give ``image`` and ``prev_image`` uint8 (S, S, 3), S the models' ``image_size``
+    (the fisheye view: ``image_view="fisheye"``, ``image_size=S``), and ``twist`` (2,) float.
+
     Args:
         env, mode, and the keyword arguments of :class:`~vunet_gym.shields.base.Shield`.
         vunet: a :class:`FuturePredictor`; None loads ``vunet_gym.VUNet.from_pretrained()``.
@@ -66,17 +94,39 @@ class VUNetShield(Shield):
         super().__init__(env, mode, **shield_kwargs)
         self.vunet = _pretrained("VUNet") if vunet is None else vunet
         self.gonet = _pretrained("GONet") if gonet is None else gonet
+        if self.vunet.image_size != self.gonet.image_size:
+            raise ValueError(f"vunet takes {self.vunet.image_size} px frames but gonet "
+                             f"{self.gonet.image_size} px: pass models of one image_size")
+        self.image_size = self.vunet.image_size
+        self.observation_hint = (f"Make the env with image_view='fisheye' and image_size="
+                                 f"{self.image_size} (the models' image_size), or pass vunet= "
+                                 f"and gonet= for these frames.")
+        self._check_observations(env.observation_space)
         self.temporal = bool(getattr(self.gonet, "temporal", False))
-        self._lstm: Any = None  # GONet-t: (state after the current frame, p(t)), None = stale
-        self._lstm_state: Any = None  # GONet-t: the state after the previous real frame
+        # GONet-t: the state after the real frames fed so far, the real frames since (not fed:
+        # applied without being scored), and (frame, state after it, p(t)) of the frame scored
+        # last, reused while the same frame is assessed again
+        self._lstm_state: Any = None
+        self._unfed: list[np.ndarray] = []
+        self._lstm: tuple[np.ndarray, Any, float] | None = None
+
+    def observation_needs(self) -> dict[str, Entry]:
+        """``image``, ``prev_image`` uint8 (S, S, 3) with S = ``image_size``; ``twist`` (2,)."""
+        frame = Entry((self.image_size, self.image_size, 3), np.uint8)
+        return {"image": frame, "prev_image": frame, "twist": Entry((2,), np.floating)}
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        self._lstm = self._lstm_state = None
+        self._lstm_state, self._unfed, self._lstm = None, [], None
         return super().reset(seed=seed, options=options)
 
     def apply(self, verdict: dict[str, Any]):
-        if self._lstm is not None:  # the real frame scored for this verdict becomes the past
-            self._lstm_state, self._lstm = self._lstm[0], None
+        if self.temporal and self._obs is not None:  # the current real frame becomes the past
+            real = self._obs["image"]
+            if self._lstm is not None and np.array_equal(self._lstm[0], real):
+                self._lstm_state, self._unfed = self._lstm[1], []
+            else:
+                self._unfed.append(real.copy())
+            self._lstm = None
         return super().apply(verdict)
 
     def _probabilities(self, obs: dict[str, np.ndarray], twists: np.ndarray) -> np.ndarray:
@@ -85,24 +135,25 @@ class VUNetShield(Shield):
                                                   twists.astype(np.float32)))
         expected = (*twists.shape[:2], *cur.shape)
         if predicted.shape != expected:
-            raise ValueError(f"VUNet returned shape {predicted.shape}, expected {expected}")
+            raise PredictionError(f"VUNet returned shape {predicted.shape}, expected {expected}")
         if self.temporal:
             return self._temporal_probabilities(cur, predicted)
         frames = np.concatenate([cur[None], predicted.reshape(-1, *cur.shape)])
         p = np.asarray(self.gonet.traversability(frames), np.float64)
         if p.shape != (len(frames),):
-            raise ValueError(f"GONet returned shape {p.shape}, expected ({len(frames)},)")
+            raise PredictionError(f"GONet returned shape {p.shape}, expected ({len(frames)},)")
         return np.concatenate([np.full((len(twists), 1), p[0]),
                                p[1:].reshape(twists.shape[:2])], axis=1)
 
     def _temporal_probabilities(self, cur: np.ndarray, predicted: np.ndarray) -> np.ndarray:
         """GONet-t as in the authors' node: the LSTM state carried over the real frames scores
-        the current frame (once per real step, however often it is assessed); each path's
-        predictions continue from the state after it."""
-        if self._lstm is None:
-            p_now, state = self.gonet.sequences(cur[None, None], self._lstm_state)
-            self._lstm = (state, float(p_now[0, 0]))
-        state, p_now = self._lstm
+        the current frame ``cur`` (once per real step, however often the same frame is
+        assessed); each path's predictions continue from the state after it."""
+        if self._lstm is None or not np.array_equal(self._lstm[0], cur):
+            p_real, state = self.gonet.sequences(np.stack([*self._unfed, cur])[None],
+                                                 self._lstm_state)
+            self._lstm = (cur.copy(), state, float(p_real[0, -1]))
+        _, state, p_now = self._lstm
         p, _ = self.gonet.sequences(predicted, state)
         return np.concatenate([np.full((len(predicted), 1), p_now), p], axis=1)
 

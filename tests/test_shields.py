@@ -10,6 +10,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
 import vunet_gym  # noqa: F401  (registers the ids)
 from vunet_gym.shields import DepthShield, OracleShield, VUNetShield, riskiest_twist
+from vunet_gym.shields import decision as dc
 from vunet_gym.shields.decision import multipath_twists, path_names
 
 FAST = {"buildings": [3]}
@@ -18,6 +19,8 @@ MARK = 200  # pixel [0, 0, 0] of a stub prediction; the fisheye's corner is blac
 
 class StubVUNet:
     """Predictions that carry their twist and step in pixel (0, 0): (MARK, v, omega, step)."""
+
+    image_size = 128
 
     def __init__(self) -> None:
         self.calls: list[np.ndarray] = []
@@ -35,6 +38,8 @@ class StubVUNet:
 
 class StubGONet:
     """p = ``future(v, omega, step)`` for stub predictions, ``now`` for real frames."""
+
+    image_size = 128
 
     def __init__(self, future, now: float = 0.9) -> None:
         self.future, self.now = future, now
@@ -212,6 +217,41 @@ def test_gonet_t_state_follows_the_real_frames_once_per_step():
     shield.close()
 
 
+def test_gonet_t_scores_the_frame_it_is_asked_about(one_torch_thread):
+    """p(t) of assess(Y) after assess(X) on one real step is Y's, as a fresh shield's; the real
+    frame enters the LSTM's history when the world moves on, whatever was assessed last."""
+    import torch
+
+    from vunet_gym import GONet, VUNet
+
+    torch.manual_seed(0)
+    vunet = VUNet(width=4, precision="fp32")
+    gonet = GONet(width=4, temporal=True, precision="fp32")
+    env = gym.make("vunet_gym/Static-v0", **FAST)
+    y = env.reset(seed=5)[0]
+    env.close()
+    stand = np.zeros(2, np.float32)  # executed as is, stopped or not: all worlds move alike
+
+    def shield():
+        s = VUNetShield(gym.make("vunet_gym/Static-v0", **FAST), mode="early_warning",
+                        vunet=vunet, gonet=gonet)
+        s.reset(seed=0)  # its current frame: X
+        return s
+
+    def p_now(s, obs=None):
+        return s.assess(stand, obs)["probabilities"][0, 0]
+
+    a, b, c = shield(), shield(), shield()
+    fresh_x, fresh_y = p_now(a), p_now(b, y)
+    assert fresh_x != fresh_y  # else the test could not tell the frames apart
+    assert [p_now(a, y), p_now(a)] == [fresh_y, fresh_x]
+    b.apply(b.assess(stand, y))  # X becomes the past, though Y was assessed last
+    c.step(stand)
+    assert p_now(b) == p_now(c)
+    for s in (a, b, c):
+        s.close()
+
+
 # ---------------------------------------------------------------------------- fail safe, info
 class Broken(StubVUNet):
     def predict(self, *args):
@@ -234,6 +274,103 @@ def test_fail_safe_on_error_and_nan(mode):
     shield.gonet = StubGONet(lambda *a: 0.9)
     assert step(shield, [0.5, 0.2])["failure"] == ""
     shield.close()
+
+
+@pytest.mark.parametrize("error", [FloatingPointError, MemoryError])
+def test_fail_safe_on_numerical_errors(error):
+    class Failing(StubVUNet):
+        def predict(self, *args):
+            raise error("overflow")
+
+    env = gym.make("vunet_gym/Static-v0", **FAST)
+    shield = VUNetShield(env, vunet=Failing(), gonet=StubGONet(lambda *a: 0.9))
+    shield.reset(seed=0)
+    info = step(shield, [0.5, 0.2])
+    assert info["stop"] and info["failure"] == f"{error.__name__}: overflow"
+    shield.close()
+
+
+@pytest.mark.parametrize("error", [TypeError, AttributeError, KeyError, IndexError, NameError,
+                                   ValueError, NotImplementedError])
+def test_programming_errors_propagate(error):
+    class Buggy(StubVUNet):
+        def predict(self, *args):
+            raise error("a bug")
+
+    env = gym.make("vunet_gym/Static-v0", **FAST)
+    shield = VUNetShield(env, vunet=Buggy(), gonet=StubGONet(lambda *a: 0.9))
+    shield.reset(seed=0)
+    with pytest.raises(error, match="a bug"):
+        step(shield, [0.5, 0.2])
+    shield.close()
+
+
+class NoWorld(gym.Env):
+    """An env with the world's action space and a fisheye image but no world behind it."""
+
+    action_space = gym.spaces.Box(np.array([-0.5, -1.0], np.float32),
+                                  np.array([0.5, 1.0], np.float32))
+    observation_space = gym.spaces.Dict({"image": gym.spaces.Box(0, 255, (128, 128, 3), np.uint8)})
+
+
+def test_configuration_errors_are_raised_at_construction():
+    env = gym.make("vunet_gym/Static-v0", image_view="equirect", **FAST)  # 128 x 256 frames
+    with pytest.raises(ValueError, match=r"'image' of shape \(128, 128, 3\) uint8.*"
+                                         r"\(128, 256, 3\) uint8.*image_view='fisheye'"):
+        VUNetShield(env)  # the shipped weights take 128 x 128
+    small = gym.make("vunet_gym/Static-v0", image_size=64, **FAST)
+    with pytest.raises(ValueError, match=r"\(64, 64, 3\).*image_size=128"):
+        VUNetShield(small, vunet=StubVUNet(), gonet=StubGONet(lambda *a: 0.9))
+    no_twist = gym.wrappers.FilterObservation(gym.make("vunet_gym/Static-v0", **FAST),
+                                              ["image", "prev_image"])
+    with pytest.raises(ValueError, match="'twist'"):
+        VUNetShield(no_twist, vunet=StubVUNet(), gonet=StubGONet(lambda *a: 0.9))
+    with pytest.raises(ValueError, match="world env"):
+        DepthShield(NoWorld())
+    env.close()
+    small.close()
+    no_twist.close()
+
+
+class Lying(gym.ObservationWrapper):
+    """Changes the observations with ``change`` but declares the env's observation space."""
+
+    def __init__(self, env, change) -> None:
+        super().__init__(env)
+        self.change = change
+
+    def observation(self, obs):
+        return self.change(dict(obs))
+
+
+@pytest.mark.parametrize("make, match", [
+    (lambda env: VUNetShield(Lying(env, lambda o: {**o, "image": o["image"][:64]}),
+                             vunet=StubVUNet(), gonet=StubGONet(lambda *a: 0.9)),
+     r"'image'.*\(64, 128, 3\)"),
+    (lambda env: DepthShield(Lying(env, lambda o: {k: v for k, v in o.items() if k != "depth"})),
+     "'depth'"),
+], ids=["vunet-cropped-image", "depth-missing"])
+def test_first_observation_is_checked_at_reset(make, match):
+    shield = make(gym.make("vunet_gym/Static-v0", depth=True, **FAST))
+    with pytest.raises(ValueError, match=match):
+        shield.reset(seed=0)
+    shield.close()
+
+
+def test_nan_and_inf_count_as_unsafe():
+    p = np.full((4, 5), 0.9)
+    p[0, 1], p[1, 4], p[2, 2] = np.nan, np.nan, np.inf  # rows 0, 2 in the stop window
+    np.testing.assert_array_equal(dc.unsafe(p, 0.5, 2), [True, False, True, False])
+    np.testing.assert_array_equal(dc.warns(p, 0.5, 2), [False, True, False, False])
+    proposed = np.array([0.5, 0.0], np.float32)
+    choice = dc.decide_early_warning(p[:1], proposed, 0.5, 2, turn_on_stop=False)
+    assert choice.stop and choice.source == "stop"
+    assert dc.decide_early_warning(p[1:2], proposed, 0.5, 2, turn_on_stop=False).alarm
+    paths = np.full((5, 5), 0.9)
+    paths[2, 3] = np.nan  # C, the path closest to the proposal, is not safe after all
+    choice = dc.decide_multipath(p[0], paths, multipath_twists(5, 0.5, 0.5), path_names(5),
+                                 proposed, 0.5, 2, 4, turn_on_stop=True)
+    assert choice.source in ("L", "R")
 
 
 def test_info_contract_penalty_and_bad_actions():
