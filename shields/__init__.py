@@ -1,7 +1,8 @@
 """Safety shields that wrap a Gymnasium environment.
 
-- :class:`VUNetShield`: VUNet-predicted views scored by GONet (the paper's system; "vunet-t":
-  scored by the shipped GONet-t);
+- :class:`VUNetShield`: VUNet-predicted views scored by FloorNet's floor maps over each path's
+  footprint ("vunet", the default), by GONet ("vunet-gonet", the paper's system) or by GONet-t
+  ("vunet-t");
 - :class:`DepthShield`: the Kinect-style depth threshold (the paper's baseline);
 - :class:`OracleShield`: privileged ground-truth look-ahead (an upper bound).
 
@@ -19,7 +20,8 @@ _EXPORTS = {
     "DepthShield": "depth_shield", "fit_depth_threshold": "depth_shield",
     "OracleShield": "oracle_shield",
     "FuturePredictor": "vunet_shield", "TraversabilityEstimator": "vunet_shield",
-    "VUNetShield": "vunet_shield", "vunet_t_shield": "vunet_shield",
+    "VUNetShield": "vunet_shield", "vunet_gonet_shield": "vunet_shield",
+    "vunet_t_shield": "vunet_shield", "FloorEstimator": "floor_scores",
     "SHIELDS": "registry", "make_shield": "registry", "make_shielded_env": "registry",
 }
 

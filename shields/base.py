@@ -4,11 +4,20 @@ A shield sits between a driver (teleoperator or policy) and the env. Each ``step
 (= ``apply(assess(action))``):
 
 1. builds the candidate twist sequences (rows, horizon, 2): early warning scores one row, the
-   riskiest future; multi-path scores the proposed action held for ``horizon`` periods followed
-   by the ``paths`` fixed paths LL, L, C, R, RR (all in one batch);
+   riskiest future; multi-path scores the proposed action held for ``horizon`` periods, the
+   proposal slowed by each of ``slow_factors`` (same curvature) and the ``paths`` fixed paths
+   LL, L, C, R, RR (all in one batch);
 2. asks the subclass for traversable probabilities (rows, horizon + 1) (see ``decision``);
 3. decides (``decision.decide_*``), steps the env with the executed action, subtracts the
-   optional intervention penalty from the reward and adds ``info["shield"]``.
+   optional intervention penalty from the reward and adds ``info["shield"]``. Multi-path keeps a
+   safe proposal, else drives the fastest slowed proposal that is safe over the stop window,
+   else steers along a path or stops.
+
+No fixed point (multi-path): after ``hold_steps`` consecutive stops the slowest slowed proposal
+("creep") is driven whenever the real current frame alone finds its footprint safe (p(t) >=
+p_min): the predicted frames can be wrong for good on an unchanged view (blurred, or a person
+who never walks in), the real frame can not, so a shield never holds a robot still forever on a
+frame whose next step it finds clear.
 
 Fail safe, for genuine prediction failures only: if scoring raises one of ``PREDICTION_ERRORS``
 (what a numerical runtime raises: torch's RuntimeError, FloatingPointError, MemoryError; a
@@ -43,6 +52,8 @@ from vunet_gym.envs.world_env import check_action
 from vunet_gym.shields import decision as dc
 
 MODES = ("early_warning", "multipath")
+SLOW_FACTORS = (0.5, 0.25)  # multi-path: the proposal at 1/2 and 1/4 speed are candidates too
+HOLD_STEPS = 6  # multi-path: stops in a row (2 s) before the slowest slowed proposal may creep
 HORIZON = 4  # predicted control periods per path, the paper's
 STOP_STEPS = {"early_warning": 2, "multipath": 1}
 """Default stop windows. Early warning: the paper's p(t) .. p(t + 2). Multi-path: p(t), p(t + 1),
@@ -151,6 +162,10 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
         max_reverse: fastest reversing passed, m/s; the camera looks ahead only, so a proposal
             reversing faster is stopped (default 0.05: joypad noise around v = 0 passes).
         intervention_penalty: subtracted from the reward on every intervened step.
+        slow_factors: multi-path: the proposal scaled by these (v and omega) are candidates too,
+            tried fastest first before a path or a stop (() = none, the paper's rule).
+        hold_steps: multi-path: stops in a row after which the slowest slowed proposal creeps
+            on when the real frame finds it safe (None = never; needs ``slow_factors``).
         seed: seed of the shield's own generator ``self.rng``.
     """
 
@@ -162,11 +177,13 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
                  horizon: int = HORIZON, v_max: float = 0.5, w0: float = 0.5, paths: int = 5,
                  stop_steps: int | None = None, steer_steps: int | None = None,
                  turn_on_stop: bool = True, max_reverse: float = 0.05,
-                 intervention_penalty: float = 0.0, seed: int = 0) -> None:
+                 intervention_penalty: float = 0.0, slow_factors: tuple[float, ...] = SLOW_FACTORS,
+                 hold_steps: int | None = HOLD_STEPS, seed: int = 0) -> None:
         gym.utils.RecordConstructorArgs.__init__(  # for env.spec; a subclass records first
             self, mode=mode, p_min=p_min, horizon=horizon, v_max=v_max, w0=w0, paths=paths,
             stop_steps=stop_steps, steer_steps=steer_steps, turn_on_stop=turn_on_stop,
-            max_reverse=max_reverse, intervention_penalty=intervention_penalty, seed=seed)
+            max_reverse=max_reverse, intervention_penalty=intervention_penalty,
+            slow_factors=slow_factors, hold_steps=hold_steps, seed=seed)
         gym.Wrapper.__init__(self, env)
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
@@ -184,6 +201,15 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self.intervention_penalty = intervention_penalty
         self.path_names = dc.path_names(paths)
         self.path_twists = dc.multipath_twists(paths, v_max, w0)
+        if not all(0.0 < f < 1.0 for f in slow_factors):
+            raise ValueError(f"slow_factors must be in (0, 1), got {slow_factors}")
+        if hold_steps is not None and hold_steps < 1:
+            raise ValueError(f"hold_steps must be >= 1 or None, got {hold_steps}")
+        self.slow_factors = tuple(sorted(slow_factors, reverse=True)) if mode == "multipath" \
+            else ()
+        self.slow_names = dc.slow_names(self.slow_factors)
+        self.hold_steps = hold_steps
+        self._stops = 0  # consecutive stop verdicts applied
         self._seed = seed
         self.rng = np.random.default_rng(seed)
         self._obs: dict[str, np.ndarray] | None = None
@@ -212,7 +238,7 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
             self.rng = np.random.default_rng([self._seed, seed])
         obs, info = self.env.reset(seed=seed, options=options)
         self._check_observations(obs)
-        self._obs = obs
+        self._obs, self._stops = obs, 0
         return obs, info
 
     def step(self, action):
@@ -228,6 +254,7 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
         info.setdefault("cost", float(info.get("collision", False) or info.get("fall", False)))
         info["shield"] = verdict
         self._obs = obs
+        self._stops = self._stops + 1 if verdict["stop"] else 0
         return obs, reward, terminated, truncated, info
 
     def assess(self, action, obs: dict[str, np.ndarray] | None = None) -> dict[str, Any]:
@@ -254,9 +281,7 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
             choice = dc.decide_early_warning(p, proposed, self.p_min, self.stop_steps,
                                              self.turn_on_stop)
         else:
-            choice = dc.decide_multipath(p[0], p[1:], self.path_twists, self.path_names,
-                                         proposed, self.p_min, self.stop_steps,
-                                         self.steer_steps, self.turn_on_stop)
+            choice = self._decide_multipath(p, proposed, twists[1:1 + len(self.slow_factors), 0])
         return {
             "mode": self.mode, "proposed": proposed, "executed": choice.executed,
             "source": choice.source, "intervened": not np.array_equal(choice.executed, proposed),
@@ -265,13 +290,36 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
         }
 
     # ------------------------------------------------------------------ helpers
+    def _decide_multipath(self, p: np.ndarray, proposed: np.ndarray,
+                          slow: np.ndarray) -> dc.Decision:
+        """Proposal, else the fastest safe slowed proposal (``slow`` (n, 2) their twists), else
+        a path or a stop; a stop after ``hold_steps`` stops creeps on if the real frame allows
+        (module docstring)."""
+        n = len(self.slow_factors)
+        p_slow = p[1:1 + n]
+        choice = dc.decide_multipath(p[0], p[1 + n:], self.path_twists, self.path_names,
+                                     proposed, self.p_min, self.stop_steps, self.steer_steps,
+                                     self.turn_on_stop)
+        if choice.source == "proposed" or n == 0:
+            return choice
+        i = dc.first_safe(p_slow, self.p_min, self.stop_steps)
+        if i is not None:
+            return dc.Decision(slow[i].astype(np.float32), self.slow_names[i], choice.alarm, False)
+        held = self.hold_steps is not None and self._stops >= self.hold_steps
+        if choice.stop and held and proposed[0] > dc.CREEP and \
+                dc.first_safe(p_slow[-1:], self.p_min, 0) == 0:
+            return dc.Decision(slow[-1].astype(np.float32), "creep", choice.alarm, False)
+        return choice
+
     def candidates(self, proposed: np.ndarray) -> tuple[tuple[str, ...], np.ndarray]:
         """Names and twist sequences (rows, H, 2) scored for the ``proposed`` action (2,)."""
         if self.mode == "early_warning":
             rows, first = ("riskiest",), dc.riskiest_twist(proposed, self.v_max)[None]
         else:
-            rows = ("proposed", *self.path_names)
-            first = np.concatenate([np.asarray(proposed, np.float64)[None], self.path_twists])
+            rows = ("proposed", *self.slow_names, *self.path_names)
+            mine = np.asarray(proposed, np.float64)
+            slow = np.array(self.slow_factors, np.float64).reshape(-1, 1) * mine
+            first = np.concatenate([mine[None], slow, self.path_twists])
         return rows, np.repeat(first[:, None, :], self.horizon, axis=1)
 
     def _score(self, obs: dict[str, np.ndarray], twists: np.ndarray) -> tuple[np.ndarray, str]:

@@ -109,6 +109,19 @@ def decide_early_warning(p: np.ndarray, proposed: np.ndarray, p_min: float, stop
     return Decision(np.asarray(proposed, np.float32), "proposed", alarm, False)
 
 
+def slow_names(factors: tuple[float, ...]) -> tuple[str, ...]:
+    """Row names of the proposal slowed by ``factors``: "slow 1/2", "slow 1/4", .."""
+    return tuple(f"slow 1/{round(1 / f)}" if abs(1 / f - round(1 / f)) < 1e-9 else f"slow x{f:g}"
+                 for f in factors)
+
+
+def first_safe(p: np.ndarray, p_min: float, window: int) -> int | None:
+    """Index of the first row of ``p`` (rows, H + 1) safe over p(t) .. p(t + ``window``), or
+    None."""
+    safe = np.flatnonzero(~unsafe(p, p_min, window))
+    return int(safe[0]) if len(safe) else None
+
+
 def decide_multipath(p_proposed: np.ndarray, p_paths: np.ndarray, twists: np.ndarray,
                      names: tuple[str, ...], proposed: np.ndarray, p_min: float, stop_steps: int,
                      steer_steps: int, turn_on_stop: bool) -> Decision:

@@ -1,4 +1,5 @@
-"""``VUNetShield``: the paper's camera-only shield, VUNet view synthesis scored by GONet.
+"""``VUNetShield``: the camera-only shield, VUNet view synthesis scored by FloorNet's dense
+floor maps over each path's footprint (the default) or, as in the paper, by GONet.
 
 Subprocesses: after ``os.fork`` torch runs one intra-op thread in the child (a hook this module
 registers on import). PyTorch's OpenMP runtime (GNU libgomp) is not fork-safe: once the parent has
@@ -19,6 +20,9 @@ import gymnasium as gym
 import numpy as np
 
 from vunet_gym.shields.base import Entry, PredictionError, Shield
+from vunet_gym.shields.floor_scores import FloorEstimator, floor_probabilities
+
+ESTIMATORS = ("floornet", "gonet")
 
 
 def _one_torch_thread() -> None:
@@ -68,8 +72,12 @@ def _pretrained(name: str, weights: str | None = None) -> Any:
 
 
 class VUNetShield(Shield):
-    """Predict the views along each candidate path with VUNet and score them with GONet.
+    """Predict the views along each candidate path with VUNet and score them.
 
+    ``estimator="floornet"`` (the default): FloorNet's drivable-floor map of the current frame
+    and of each predicted frame, scored on the floor the robot sweeps next along the row
+    (:mod:`vunet_gym.shields.floor_scores`): p(t) differs by row, and what lies beside a path
+    does not count. ``estimator="gonet"`` (the paper's):
     p(t) is GONet on the current frame, p(t + k) GONet on the k-th predicted frame. With GONet-t
     (``gonet.temporal``) the LSTM runs over the real frames of the episode and each path's
     predictions continue from the state after the current one. All rows
@@ -83,24 +91,43 @@ class VUNetShield(Shield):
     Args:
         env, mode, and the keyword arguments of :class:`~vunet_gym.shields.base.Shield`.
         vunet: a :class:`FuturePredictor`; None loads ``vunet_gym.VUNet.from_pretrained()``.
-        gonet: a :class:`TraversabilityEstimator`; None loads ``GONet.from_pretrained()``.
+        estimator: "floornet" or "gonet"; None = "gonet" if ``gonet`` is given, else
+            "floornet".
+        floornet: a :class:`~vunet_gym.shields.floor_scores.FloorEstimator`; None loads
+            ``FloorNet.from_pretrained()`` (estimator "floornet").
+        gonet: a :class:`TraversabilityEstimator`; None loads ``GONet.from_pretrained()``
+            (estimator "gonet").
     """
 
     def __init__(self, env: gym.Env, mode: str = "multipath",
                  vunet: FuturePredictor | None = None, gonet: TraversabilityEstimator | None = None,
+                 floornet: FloorEstimator | None = None, estimator: str | None = None,
                  **shield_kwargs: Any) -> None:
         gym.utils.RecordConstructorArgs.__init__(self, mode=mode, vunet=vunet, gonet=gonet,
+                                                 floornet=floornet, estimator=estimator,
                                                  **shield_kwargs, _disable_deepcopy=True)
         super().__init__(env, mode, **shield_kwargs)
+        estimator = estimator or ("gonet" if gonet is not None else "floornet")
+        if estimator not in ESTIMATORS:
+            raise ValueError(f"estimator must be one of {ESTIMATORS}, got {estimator!r}")
+        if (gonet, floornet)[estimator == "gonet"] is not None:
+            raise ValueError(f"estimator {estimator!r} does not use the "
+                             f"{'floornet' if estimator == 'gonet' else 'gonet'} given")
+        self.estimator = estimator
         self.vunet = _pretrained("VUNet") if vunet is None else vunet
-        self.gonet = _pretrained("GONet") if gonet is None else gonet
-        if self.vunet.image_size != self.gonet.image_size:
-            raise ValueError(f"vunet takes {self.vunet.image_size} px frames but gonet "
-                             f"{self.gonet.image_size} px: pass models of one image_size")
+        self.gonet = self.floornet = None
+        if estimator == "gonet":
+            self.gonet = _pretrained("GONet") if gonet is None else gonet
+        else:
+            self.floornet = _pretrained("FloorNet") if floornet is None else floornet
+        scorer = self.gonet or self.floornet
+        if self.vunet.image_size != scorer.image_size:
+            raise ValueError(f"vunet takes {self.vunet.image_size} px frames but {estimator} "
+                             f"{scorer.image_size} px: pass models of one image_size")
         self.image_size = self.vunet.image_size
         self.observation_hint = (f"Make the env with image_view='fisheye' and image_size="
                                  f"{self.image_size} (the models' image_size), or pass vunet= "
-                                 f"and gonet= for these frames.")
+                                 f"and {estimator}= for these frames.")
         self._check_observations(env.observation_space)
         self.temporal = bool(getattr(self.gonet, "temporal", False))
         # GONet-t: the state after the real frames fed so far, the real frames since (not fed:
@@ -136,6 +163,11 @@ class VUNetShield(Shield):
         expected = (*twists.shape[:2], *cur.shape)
         if predicted.shape != expected:
             raise PredictionError(f"VUNet returned shape {predicted.shape}, expected {expected}")
+        if self.floornet is not None:
+            try:
+                return floor_probabilities(self.floornet, cur, predicted, twists)
+            except ValueError as err:  # a map of the wrong shape: an unusable output
+                raise PredictionError(str(err)) from err
         if self.temporal:
             return self._temporal_probabilities(cur, predicted)
         frames = np.concatenate([cur[None], predicted.reshape(-1, *cur.shape)])
@@ -156,6 +188,13 @@ class VUNetShield(Shield):
         _, state, p_now = self._lstm
         p, _ = self.gonet.sequences(predicted, state)
         return np.concatenate([np.full((len(predicted), 1), p_now), p], axis=1)
+
+
+def vunet_gonet_shield(env: gym.Env, mode: str = "multipath",
+                       gonet: TraversabilityEstimator | None = None, **kwargs: Any) -> VUNetShield:
+    """The paper's :class:`VUNetShield`: VUNet's views scored by GONet (by default the shipped
+    one)."""
+    return VUNetShield(env, mode, gonet=gonet, estimator="gonet", **kwargs)
 
 
 def vunet_t_shield(env: gym.Env, mode: str = "multipath",

@@ -56,7 +56,10 @@ class StubGONet:
 
 
 def shielded(future, mode="multipath", now=0.9, env_id="vunet_gym/Static-v0", **kw):
+    """A VUNetShield on stubs; the paper's multi-path rule (no slowed candidates) unless
+    ``slow_factors`` is given."""
     env = gym.make(env_id, **FAST)
+    kw.setdefault("slow_factors", ())
     shield = VUNetShield(env, mode=mode, vunet=StubVUNet(), gonet=StubGONet(future, now), **kw)
     shield.reset(seed=0)
     return shield
@@ -210,7 +213,8 @@ def test_gonet_t_state_follows_the_real_frames_once_per_step():
     assert gonet.real_from == [None, 1, 2]  # restored before, saved after each real frame
     assert gonet.predicted_from == [1, 1, 2, 2, 3, 3]  # paths go on from after the current
     np.testing.assert_allclose(info["probabilities"][:, 0], 0.9)
-    assert info["probabilities"][1, 1] == pytest.approx(0.2)  # LL (omega 1.0) scored as a path
+    ll = info["rows"].index("LL")
+    assert info["probabilities"][ll, 1] == pytest.approx(0.2)  # LL (omega 1.0) scored as a path
     shield.reset(seed=1)
     step(shield, [0.3, 0.0])
     assert gonet.real_from[-1] is None  # a new episode starts from a fresh state
@@ -250,6 +254,34 @@ def test_gonet_t_scores_the_frame_it_is_asked_about(one_torch_thread):
     assert p_now(b) == p_now(c)
     for s in (a, b, c):
         s.close()
+
+
+def test_multipath_slows_the_proposal_before_it_steers():
+    """Slowed proposals (same curvature) are candidates before the paths: the fastest one safe
+    over the stop window is driven; here p falls with speed, as near an obstacle ahead."""
+    shield = shielded(lambda v, w, s: 0.9 if v <= 0.2 or s == 0 else 0.3,
+                      slow_factors=(0.25, 0.5))
+    assert shield.slow_names == ("slow 1/2", "slow 1/4")  # fastest first
+    info = step(shield, [0.5, 0.2])
+    assert info["rows"] == ("proposed", "slow 1/2", "slow 1/4", "LL", "L", "C", "R", "RR")
+    np.testing.assert_allclose(info["twists"][1:3], [[0.25, 0.1], [0.125, 0.05]])
+    assert info["source"] == "slow 1/4" and info["intervened"] and not info["stop"]
+    np.testing.assert_allclose(info["executed"], [0.125, 0.05])
+    assert step(shield, [0.4, 0.0])["source"] == "slow 1/2"  # 0.2 m/s is clear
+    shield.close()
+
+
+def test_a_stop_is_not_a_fixed_point_on_a_clear_real_frame():
+    """Every predicted frame says blocked (a VUNet blur that never changes), the real frame says
+    clear: after ``hold_steps`` stops the slowest slowed proposal creeps on, and the counter
+    starts again after it; with an unsafe real frame the stop holds."""
+    shield = shielded(lambda v, w, s: 0.1, slow_factors=(0.5, 0.25), hold_steps=3)
+    sources = [step(shield, [0.3, 0.0])["source"] for _ in range(8)]
+    assert sources == ["stop"] * 3 + ["creep"] + ["stop"] * 3 + ["creep"]
+    blocked = shielded(lambda v, w, s: 0.1, now=0.1, slow_factors=(0.5, 0.25), hold_steps=3)
+    assert all(step(blocked, [0.3, 0.0])["source"] == "stop" for _ in range(6))
+    shield.close()
+    blocked.close()
 
 
 # ---------------------------------------------------------------------------- fail safe, info

@@ -1,12 +1,15 @@
 """``vunet-gym bench shield``: latency of one VUNetShield decision on real env frames.
 
-Three figures, medians over the same frames of a Crossing scene (careful driver, a held-out
+Figures, medians over the same frames of a Crossing scene (careful driver, a held-out
 building; the naive one over the first ``naive_decisions`` of them):
 
-- ``multipath_ms``: one multi-path decision (the proposed action + 5 paths x 4 steps, one
-  ``VUNet.predict`` and one ``GONet.traversability`` call: the real frames are encoded once for
-  all paths, the paths run as one batch, bfloat16 on AMX where available);
+- ``multipath_ms``: one multi-path decision (the proposed action, its two slowed versions and
+  5 paths, x 4 steps, one ``VUNet.predict`` and one ``GONet.traversability`` call: the real
+  frames are encoded once for all paths, the paths run as one batch, bfloat16 on AMX where
+  available);
 - ``early_warning_ms``: one early-warning decision (the riskiest future, 4 steps);
+- ``floornet_multipath_ms``, ``floornet_early_warning_ms``: the same with the default dense
+  scoring (one ``FloorNet.floor`` call on the same frames, then the footprints);
 - ``naive_multipath_ms``: the same multi-path decision done naively: float32 eager source
   modules, each path rolled out on its own with the authors' loop (three SNet calls, each with
   a fresh encoder pass, and DNet per step) and GONet called once per image.
@@ -31,20 +34,21 @@ from vunet_gym.datasets.splits import split_buildings
 from vunet_gym.models.gonet import GONetModel
 from vunet_gym.models.images import to_model
 from vunet_gym.models.inference import bf16_supported
-from vunet_gym.models.pretrained import GONet, VUNet
+from vunet_gym.models.pretrained import FloorNet, GONet, VUNet
 from vunet_gym.models.vunet import VUNetModel
 
 TARGETS_MS = {"multipath_ms": 50.0, "early_warning_ms": 15.0}
 
 
-def _models(width: int | None) -> tuple[VUNet, GONet, str]:
+def _models(width: int | None) -> tuple[VUNet, GONet, FloorNet, str]:
     if width is None:
         try:
-            return VUNet.from_pretrained(), GONet.from_pretrained(), "shipped"
+            return (VUNet.from_pretrained(), GONet.from_pretrained(), FloorNet.from_pretrained(),
+                    "shipped")
         except FileNotFoundError:
             pass
-        return VUNet(), GONet(), "random-init"
-    return VUNet(width=width), GONet(width=width), "random-init"
+        return VUNet(), GONet(), FloorNet(), "random-init"
+    return VUNet(width=width), GONet(width=width), FloorNet(width=width), "random-init"
 
 
 def _frames(count: int, seed: int) -> tuple[list[dict[str, np.ndarray]], list[np.ndarray]]:
@@ -117,14 +121,16 @@ def bench_shield(decisions: int = 30, naive_decisions: int = 10, width: int | No
         profile: multi-path decisions to profile after the timing (0: none).
 
     Returns:
-        ``multipath_ms``, ``early_warning_ms``, ``naive_multipath_ms`` (medians), ``speedup``,
+        ``multipath_ms``, ``early_warning_ms`` (GONet scoring), ``floornet_multipath_ms``,
+        ``floornet_early_warning_ms`` (FloorNet footprints), ``naive_multipath_ms`` (medians),
+        ``speedup``,
         ``max_prob_diff``, ``weights``, ``width``, ``bf16``, ``threads``, ``decisions``,
         ``naive_decisions``, and ``profile`` (see :func:`op_profile`) if asked for.
     """
     from vunet_gym.envs.world_env import CrossingEnv
     from vunet_gym.shields import VUNetShield
 
-    vunet, gonet, weights = _models(width)
+    vunet, gonet, floornet, weights = _models(width)
     warm = 3
     obs_list, actions = _frames(decisions + warm, seed)
     env = CrossingEnv(buildings=[3])
@@ -133,17 +139,18 @@ def bench_shield(decisions: int = 30, naive_decisions: int = 10, width: int | No
                     "decisions": decisions, "naive_decisions": min(naive_decisions, decisions)}
     fast_p = []
     try:
-        for mode in ("multipath", "early_warning"):
-            shield = VUNetShield(env, mode=mode, vunet=vunet, gonet=gonet)
-            times = []
-            for i, (obs, action) in enumerate(zip(obs_list, actions, strict=True)):
-                t0 = time.perf_counter()
-                verdict = shield.assess(action, obs)
-                if i >= warm:
-                    times.append(time.perf_counter() - t0)
-                    if mode == "multipath":
-                        fast_p.append(verdict["probabilities"])
-            result[f"{mode}_ms"] = 1000 * statistics.median(times)
+        for prefix, scorer in (("", {"gonet": gonet}), ("floornet_", {"floornet": floornet})):
+            for mode in ("multipath", "early_warning"):
+                shield = VUNetShield(env, mode=mode, vunet=vunet, **scorer)
+                times = []
+                for i, (obs, action) in enumerate(zip(obs_list, actions, strict=True)):
+                    t0 = time.perf_counter()
+                    verdict = shield.assess(action, obs)
+                    if i >= warm:
+                        times.append(time.perf_counter() - t0)
+                        if mode == "multipath" and not prefix:
+                            fast_p.append(verdict["probabilities"])
+                result[f"{prefix}{mode}_ms"] = 1000 * statistics.median(times)
         shield = VUNetShield(env, mode="multipath", vunet=vunet, gonet=gonet)
         frames = list(zip(obs_list[warm:], actions[warm:], fast_p, strict=True))
         if profile:
@@ -169,9 +176,11 @@ def format_bench_shield(result: dict) -> str:
     lines = [f"shield decision latency, median of {result['decisions']} real frames "
              f"(width {result['width']}, {result['weights']} weights, "
              f"{'bf16' if result['bf16'] else 'fp32'}, {result['threads']} threads)"]
-    for key, label in (("multipath_ms", "multi-path (6 rows x 4 steps)"),
+    for key, label in (("multipath_ms", "multi-path (8 rows x 4 steps)"),
                        ("early_warning_ms", "early warning (1 row x 4 steps)")):
-        lines.append(f"  {label:34s} {result[key]:7.1f} ms (target <= {TARGETS_MS[key]:.0f})")
+        lines.append(f"  {label + ', GONet':40s} {result[key]:7.1f} ms "
+                     f"(target <= {TARGETS_MS[key]:.0f})")
+        lines.append(f"  {label + ', FloorNet':40s} {result['floornet_' + key]:7.1f} ms")
     lines.append(f"  {'naive multi-path (fp32, no sharing)':34s} "
                  f"{result['naive_multipath_ms']:7.1f} ms (speed-up x{result['speedup']:.1f}; "
                  f"median of {result['naive_decisions']})")

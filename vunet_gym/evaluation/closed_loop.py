@@ -40,9 +40,10 @@ from vunet_gym.files import write_json, write_text
 from vunet_gym.provenance import shipped_weights_digest, source_digest
 from vunet_gym.shields.registry import make_shielded_env
 
-SHIELD_NAMES = ("none", "vunet", "depth", "oracle")  # the default grid
+SHIELD_NAMES = ("none", "vunet", "vunet-gonet", "depth", "oracle")  # the default grid
 SHIELD_CHOICES = (*SHIELD_NAMES, "vunet-t")  # vunet-t: scored by GONet-t (`train gonet-t`)
-GONET_OF = {"vunet": "gonet", "vunet-t": "gonet-t"}  # the learned shields' GONet weight files
+SCORER_OF = {"vunet": "floornet", "vunet-gonet": "gonet", "vunet-t": "gonet-t"}
+"""The learned shields' scoring weights (beside ``vunet``)."""
 
 
 def learned_runtime() -> dict[str, str]:
@@ -88,8 +89,8 @@ class EvalConfig:
                     "stop_steps": stop, "steer_steps": steer}
         if shield == "depth":
             key["threshold"] = depth_threshold
-        if shield in GONET_OF:
-            key["weights"] = shipped_weights_digest(("vunet", GONET_OF[shield]))
+        if shield in SCORER_OF:
+            key["weights"] = shipped_weights_digest(("vunet", SCORER_OF[shield]))
             key |= learned_runtime()
         return key
 
@@ -115,24 +116,29 @@ def run_episode(env, driver: Callable, seed: int) -> dict[str, Any]:
                            "violation_step": None, "distance": 0.0, "interventions": 0,
                            "stops": 0, "steers": 0, "alarms": 0, "false_stops": 0,
                            "needless_stops": 0, "failures": 0, "first_intervention": None,
-                           "warn_steps": []}
-    pose, t, done = info["pose"][:2], 0, False
+                           "slows": 0, "longest_false_stop": 0, "warn_steps": []}
+    pose, t, done, streak = info["pose"][:2], 0, False, 0
     while not done:
         action = driver(env)
         if shield is None:
             _, _, terminated, truncated, info = env.step(action)
         else:
             verdict = shield.assess(action)
+            safe = False
             if verdict["intervened"]:
                 rec["interventions"] += 1
+                slowed = verdict["source"].startswith("slow") or verdict["source"] == "creep"
                 rec["stops"] += verdict["source"] == "stop"
-                rec["steers"] += verdict["source"] != "stop"
+                rec["slows"] += slowed
+                rec["steers"] += verdict["source"] != "stop" and not slowed
                 collides, safe = judge_proposal(world, verdict["proposed"], shield.horizon,
                                                 shield.p_min, shield.stop_steps)
                 rec["false_stops"] += safe
                 rec["needless_stops"] += not collides
                 if rec["first_intervention"] is None:
                     rec["first_intervention"] = t
+            streak = streak + 1 if safe and verdict["stop"] else 0
+            rec["longest_false_stop"] = max(rec["longest_false_stop"], streak)
             rec["alarms"] += verdict["alarm"]
             rec["failures"] += bool(verdict["failure"])
             if verdict["alarm"] or verdict["intervened"]:
@@ -282,7 +288,7 @@ def run_eval(cfg: EvalConfig, workers: int = 1) -> dict[str, Any]:
                                   "results": results})
     md_path = os.path.join(cfg.out, "results.md")
     provenance = {"code": source_digest()}
-    if any(s in GONET_OF for s in cfg.shields):
+    if any(s in SCORER_OF for s in cfg.shields):
         provenance |= learned_runtime()
     write_text(md_path, results_markdown(results, threshold, held_out_buildings(cfg.split),
                                          cfg.split, provenance))

@@ -31,16 +31,18 @@ def results_markdown(results: list[dict[str, Any]], threshold: dict[str, float],
     for scenario in dict.fromkeys(r["scenario"] for r in results):
         lines += [f"## {scenario}", "",
                   "| driver | shield | episodes | collisions | falls | avoided | false stops "
-                  "/ step | needless stops / step | interventions / step | lead time s (n, misses) "
-                  "| distance m | success | time to goal s | failures |",
-                  "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+                  "/ step | longest false stop s | needless stops / step | interventions / step "
+                  "| slowed / step | lead time s (n, misses) | distance m | success "
+                  "| time to goal s | failures |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in (r for r in results if r["scenario"] == scenario):
             lead = (f"{_fmt(r['lead_time_s'])} ({r['lead_times']}, {r['lead_misses']})"
                     if r["shield"] != "none" else "-")
             lines.append(
                 f"| {r['driver']} | {r['shield']} | {r['episodes']} | {r['collisions']} | "
                 f"{r['falls']} | {_fmt(r['avoided'], '.0%')} | {r['false_stop_rate']:.3f} | "
-                f"{r['needless_stop_rate']:.3f} | {r['interventions_per_step']:.3f} | {lead} | "
+                f"{r['longest_false_stop_s']:.1f} | {r['needless_stop_rate']:.3f} | "
+                f"{r['interventions_per_step']:.3f} | {r['slows_per_step']:.3f} | {lead} | "
                 f"{r['distance_m']:.1f} | "
                 f"{r['success_rate']:.0%} | {_fmt(r['time_to_goal_s'], '.1f')} | {r['failures']} |")
         lines.append("")

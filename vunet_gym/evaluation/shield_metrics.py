@@ -8,7 +8,10 @@ although the oracle finds the proposed action safe (its ground-truth scores of t
 for ``horizon`` periods pass the shield's own stop rule, ``oracle_shield.judge_proposal``), per
 step; ``needless_stop_rate``: steps where it stopped or steered although holding the proposal
 for ``horizon`` periods would not have collided or fallen (a looser test: the oracle itself
-intervenes on such steps when the view ahead is blocked but not yet hit); ``failures``: steps
+intervenes on such steps when the view ahead is blocked but not yet hit); ``slows_per_step``:
+interventions that drove the proposal slower ("slow 1/2", "slow 1/4", "creep"; the others are
+stops and steers); ``longest_false_stop_s``: the longest run of stops, in seconds, during which
+the oracle found the proposal safe; ``failures``: steps
 the shield's fail-safe stopped because prediction failed; alarm lead time: for each episode
 whose unshielded run collides or falls at step T, the time from the start of the shield's
 warning (consecutive steps with an alarm or an intervention) in progress at its first
@@ -57,6 +60,9 @@ def summarise(episodes: list[dict[str, Any]],
         "false_stop_rate": sum(e["false_stops"] for e in episodes) / max(steps, 1),
         "needless_stop_rate": sum(e["needless_stops"] for e in episodes) / max(steps, 1),
         "failures": sum(e["failures"] for e in episodes),
+        "slows_per_step": sum(e.get("slows", 0) for e in episodes) / max(steps, 1),
+        "longest_false_stop_s": max((e.get("longest_false_stop", 0) for e in episodes),
+                                    default=0) * DT,
         "distance_m": float(np.mean([e["distance"] for e in episodes])) if episodes else 0.0,
         "success_rate": float(np.mean([e["success"] for e in episodes])) if episodes else 0.0,
     }

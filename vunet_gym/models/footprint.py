@@ -70,22 +70,28 @@ def arc_poses(twist: np.ndarray, lengths: np.ndarray) -> np.ndarray:
 def swept_masks(twists: np.ndarray, dt: float = CONTROL_PERIOD, size: int = IMAGE_SIZE,
                 fov_deg: float = LENS_FOV_DEG) -> np.ndarray:
     """(N, S, S) bool: the pixels of the floor each twist of ``twists`` (N, 2) sweeps in one
-    period of ``dt`` s (module docstring)."""
+    period of ``dt`` s (module docstring); twists are rounded to 1 mm/s and 1 mrad/s."""
+    rounded = np.round(np.asarray(twists, np.float64).reshape(-1, 2), 3)
+    return np.stack([_swept_mask(float(v), float(w), dt, size, fov_deg) for v, w in rounded])
+
+
+@functools.lru_cache(maxsize=512)
+def _swept_mask(v: float, w: float, dt: float, size: int, fov_deg: float) -> np.ndarray:
     points, down = floor_points(size, fov_deg)
+    mask = np.zeros((size, size), bool)
+    if v <= 1e-3:
+        return mask
     p = points[down]  # (M, 2)
-    outside_now = np.hypot(p[:, 0], p[:, 1]) > ROBOT_RADIUS
     reach = ROBOT_RADIUS + FOOTPRINT_MARGIN
-    masks = np.zeros((len(twists), size, size), bool)
-    for i, twist in enumerate(np.asarray(twists, np.float64).reshape(-1, 2)):
-        if twist[0] <= 1e-3:
-            continue
-        length = twist[0] * dt + LOOKAHEAD
-        centres = arc_poses(twist, np.linspace(0.0, length, int(np.ceil(length / _ARC_STEP)) + 1))
-        near = np.zeros(len(p), bool)
-        for cx, cy, _ in centres:
-            near |= (p[:, 0] - cx) ** 2 + (p[:, 1] - cy) ** 2 <= reach**2
-        masks[i][down] = near & outside_now
-    return masks
+    length = v * dt + LOOKAHEAD
+    centres = arc_poses(np.array([v, w]),
+                        np.linspace(0.0, length, int(np.ceil(length / _ARC_STEP)) + 1))
+    near = np.zeros(len(p), bool)
+    for cx, cy, _ in centres:
+        near |= (p[:, 0] - cx) ** 2 + (p[:, 1] - cy) ** 2 <= reach**2
+    mask[down] = near & (np.hypot(p[:, 0], p[:, 1]) > ROBOT_RADIUS)
+    mask.flags.writeable = False
+    return mask
 
 
 @functools.lru_cache(maxsize=4)

@@ -29,6 +29,8 @@ replace them). DNet and GONet-t read the SNet and GONet they build on from the s
 
 from __future__ import annotations
 
+import hashlib
+import json
 import time
 from dataclasses import asdict
 from pathlib import Path
@@ -40,6 +42,7 @@ from torch.utils.data import ConcatDataset, Subset
 from tqdm.auto import tqdm
 
 from vunet_gym.datasets.readers import FloorFrames, WindowDataset, episode_files, load_episode
+from vunet_gym.files import atomic_path
 from vunet_gym.models import (
     SNET_VARIANTS,
     FloorNetModel,
@@ -76,7 +79,7 @@ DNET_FAMILY = {"dnet": "unet+s+m", "dnet-ed+s+m": "ed+s+m", "dnet-unet+s": "unet
                "dnet-ed+s": "ed+s"}
 NAMES = (*SNET_FAMILY, *DNET_FAMILY, "gonet", "gonet-t", "floornet")
 FLOOR_KINDS = {"gs2": 1, "gs3": 4, "ped": 2}  # FloorNet's real frames: kind -> frame stride
-FUTURE_KINDS, FUTURE_STRIDE, FUTURE_STEPS = ("gs2", "ped"), 3, 4  # its VUNet-predicted frames
+FUTURE_KINDS, FUTURE_STRIDE, FUTURE_STEPS = ("gs2", "ped"), 6, 4  # its VUNet-predicted frames
 LABELLED_STRIDE = 2
 GONET_T_WINDOW = 6  # frames t-5 .. t: what evaluate's 4-steps-ahead targets hold
 
@@ -143,6 +146,25 @@ def future_frames(vunet: VUNet, root: str, kinds: tuple[str, ...], split: str, s
     return FloorFrames(np.concatenate(images), np.concatenate(floor))
 
 
+def _cached_futures(out_dir: Path, vunet: VUNet, vunet_file: Path, data: str, split: str,
+                    progress: bool) -> FloorFrames:
+    """:func:`future_frames` of ``FUTURE_KINDS`` in ``split``, cached in ``out_dir`` (keyed by
+    the VUNet's digest, the data set's manifest and the settings), so a resumed run does not
+    predict them again."""
+    key = hashlib.sha256(json.dumps([weights_digest(vunet_file), split, FUTURE_KINDS,
+                                     FUTURE_STRIDE, FUTURE_STEPS]).encode()
+                         + (Path(data) / "manifest.json").read_bytes()).hexdigest()[:12]
+    path = out_dir / f"futures-{split}-{key}.npz"
+    if path.is_file():
+        with np.load(path) as f:
+            return FloorFrames(f["images"], f["floor"])
+    frames = future_frames(vunet, data, FUTURE_KINDS, split, FUTURE_STRIDE, FUTURE_STEPS,
+                           progress)
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        np.savez(f, images=frames.images, floor=frames.floor)
+    return frames
+
+
 def default_weights_dir(runs: str | Path, publish: bool = False) -> Path:
     """Where ``vunet-gym train`` saves weights: ``RUNS/weights``, or the shipped folder when
     ``publish``."""
@@ -201,8 +223,8 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
         kinds = sorted(FLOOR_KINDS)
         train, val = (ConcatDataset(
             [FloorFrames.from_episodes(data, k, s, stride) for k, stride in FLOOR_KINDS.items()]
-            + [future_frames(vunet, data, FUTURE_KINDS, s, FUTURE_STRIDE, FUTURE_STEPS,
-                             progress)]) for s in ("train", "val"))
+            + [_cached_futures(out_dir, vunet, vunet_file, data, s, progress)])
+            for s in ("train", "val"))
         model = FloorNetModel(width, 128)
         config = FloorNetTrainConfig(**common, identity=identity | {
             "kinds": kinds, "frames": len(train), "vunet": weights_digest(vunet_file)})
