@@ -149,3 +149,24 @@ def test_cells_are_keyed_by_runtime_precision_torch_and_code(tmp_path, monkeypat
         ev.run_cell(cfg, "Static", "careful", "vunet", float("nan"))
     monkeypatch.setattr(ev, "source_digest", lambda: "another-code")
     assert cfg.cell_key("oracle", float("nan"))["code"] == "another-code"
+
+
+def test_operating_curve_pools_the_cells_of_each_threshold(tmp_path, monkeypatch):
+    import vunet_gym.evaluation.closed_loop as ev
+    from vunet_gym.evaluation.operating_curve import sweep_p_min
+
+    monkeypatch.setattr(ev, "held_out_buildings", lambda split="test": [3])
+    cfg = EvalConfig(out=str(tmp_path), scenarios=("Static",), shields=("none", "oracle"),
+                     episodes=2, max_steps=12)
+    curves = sweep_p_min(cfg, (0.6, 0.4))
+    assert curves["p_min"] == [0.4, 0.6] and set(curves["curves"]) == {"oracle"}
+    for point in curves["curves"]["oracle"]:
+        cells = {(r["driver"], r["shield"]): r for r in json.loads(
+            (tmp_path / f"p_min-{point['p_min']:g}" / "results.json").read_text())["results"]}
+        reckless, careful = cells["reckless", "oracle"], cells["careful", "oracle"]
+        base = cells["reckless", "none"]["violations"]
+        assert point["avoided"] == pytest.approx(1 - reckless["violations"] / base)
+        assert point["false_stop_rate"] == pytest.approx(careful["false_stops"] / careful["steps"])
+    assert os.path.getsize(curves["plot"]) > 0 and os.path.exists(curves["json"])
+    with pytest.raises(ValueError, match="thresholds in"):
+        sweep_p_min(cfg, (1.5,))

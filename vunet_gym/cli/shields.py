@@ -20,6 +20,18 @@ def _csv(valid: tuple[str, ...]):
     return parse
 
 
+def _pct(x: float | None, spec: str = ".0%") -> str:
+    return "-" if x is None else format(x, spec)
+
+
+def _thresholds(text: str) -> tuple[float, ...]:
+    try:
+        return tuple(float(x) for x in text.split(",") if x.strip())
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(f"expected comma-separated thresholds, got {text!r}") \
+            from err
+
+
 def _eval_shield(args: argparse.Namespace) -> None:
     from vunet_gym.evaluation.closed_loop import EvalConfig, run_eval
 
@@ -29,6 +41,16 @@ def _eval_shield(args: argparse.Namespace) -> None:
                      depth_threshold=args.depth_threshold, fit_frames=args.fit_frames,
                      extra={k: v for k, v in (("stop_steps", args.stop_steps),
                                               ("steer_steps", args.steer_steps)) if v is not None})
+    if args.sweep_p_min:
+        from vunet_gym.evaluation.operating_curve import sweep_p_min
+
+        curves = sweep_p_min(cfg, args.sweep_p_min, workers=args.workers)
+        for shield, points in curves["curves"].items():
+            print(f"{shield:11s} " + "  ".join(
+                f"p_min {p['p_min']:g}: avoided {_pct(p['avoided'])}, false stops "
+                f"{_pct(p['false_stop_rate'], '.1%')}" for p in points))
+        print(f"curves: {curves['json']} and {curves['plot']}")
+        return
     report = run_eval(cfg, workers=args.workers)
     print(f"depth threshold {report['depth_threshold']['threshold']:.2f} m")
     for r in report["results"]:
@@ -112,6 +134,11 @@ def add_shield_commands(sub: argparse._SubParsersAction) -> None:
                     "buildings, cached in OUT/depth_threshold.json)")
     ev.add_argument("--fit-frames", type=int, default=600,
                     help="validation frames for the depth threshold fit (default: 600)")
+    ev.add_argument("--sweep-p-min", type=_thresholds, default=(),
+                    help="comma-separated thresholds, e.g. 0.3,0.4,0.5,0.6: run the careful and "
+                    "reckless drivers at each (into OUT/p_min-<value>/) and write each shield's "
+                    "operating curve, avoided against false stops, to OUT/operating_curve.json "
+                    "and .png (pick the point on --split val)")
     ev.add_argument("--workers", type=int, default=1,
                     help="processes, one cell each (default: 1)")
     ev.set_defaults(func=_eval_shield)

@@ -1,0 +1,82 @@
+"""``vunet-gym eval-shield --sweep-p-min``: each shield's operating curve over thresholds.
+
+For every threshold p_min of the sweep, the closed-loop grid of ``cfg`` (drivers careful and
+reckless) runs into ``OUT/p_min-<value>/`` (cached and resumable like any grid); per shield and
+threshold the curve holds the reckless driver's avoided share (collisions and falls, pooled over
+the scenarios, against the unshielded runs) and the careful driver's false-stop rate (pooled
+steps). ``OUT/operating_curve.json`` and ``.png`` let a user pick the operating point; pick it
+on ``--split val``, then report ``--split test`` at that threshold.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from typing import Any
+
+from vunet_gym.evaluation.closed_loop import EvalConfig, run_eval
+from vunet_gym.files import atomic_path, write_json
+
+
+def _pooled(results: list[dict[str, Any]], shield: str) -> dict[str, float | None]:
+    """Avoided share of the reckless cells and false-stop rate of the careful cells."""
+    def cells(driver: str) -> list[dict[str, Any]]:
+        return [r for r in results if r["shield"] == shield and r["driver"] == driver]
+
+    reckless = cells("reckless")
+    reference = {r["scenario"]: r["violations"] for r in results
+                 if r["shield"] == "none" and r["driver"] == "reckless"}
+    base = sum(reference.get(r["scenario"], 0) for r in reckless)
+    mine = sum(r["violations"] for r in reckless)
+    careful = cells("careful")
+    steps = sum(r["steps"] for r in careful)
+    false = sum(r["false_stops"] for r in careful)
+    return {"avoided": 1.0 - mine / base if base else None,
+            "false_stop_rate": false / steps if steps else None}
+
+
+def sweep_p_min(cfg: EvalConfig, values: tuple[float, ...], workers: int = 1) -> dict[str, Any]:
+    """Run the grid at every threshold of ``values``; write and return the curves
+    ``{"p_min": [...], "curves": {shield: [{"p_min", "avoided", "false_stop_rate"}]},
+    "json": path, "plot": path}``."""
+    if not values or not all(0.0 < v < 1.0 for v in values):
+        raise ValueError(f"--sweep-p-min needs thresholds in (0, 1), got {values}")
+    base = dataclasses.replace(cfg, drivers=("careful", "reckless"))
+    curves: dict[str, list[dict[str, Any]]] = {}
+    for value in sorted(values):
+        out = os.path.join(cfg.out, f"p_min-{value:g}")
+        results = run_eval(dataclasses.replace(base, out=out, p_min=value), workers)["results"]
+        for shield in dict.fromkeys(r["shield"] for r in results if r["shield"] != "none"):
+            curves.setdefault(shield, []).append({"p_min": value, **_pooled(results, shield)})
+    report = {"split": cfg.split, "scenarios": list(cfg.scenarios), "episodes": cfg.episodes,
+              "mode": cfg.mode, "p_min": sorted(values), "curves": curves}
+    json_path = os.path.join(cfg.out, "operating_curve.json")
+    write_json(json_path, report)
+    return {**report, "json": json_path, "plot": plot_curves(report, cfg.out)}
+
+
+def plot_curves(report: dict[str, Any], out: str) -> str:
+    """Avoided share against false-stop rate, one line per shield, points labelled p_min."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4.5))
+    for shield, points in report["curves"].items():
+        pts = [p for p in points if p["avoided"] is not None and p["false_stop_rate"] is not None]
+        ax.plot([p["false_stop_rate"] for p in pts], [p["avoided"] for p in pts], marker="o",
+                label=shield)
+        for p in pts:
+            ax.annotate(f"{p['p_min']:g}", (p["false_stop_rate"], p["avoided"]), fontsize=7,
+                        textcoords="offset points", xytext=(3, 3))
+    ax.set(xlabel="careful driver: false stops / step", ylabel="reckless driver: avoided",
+           title=f"operating curves ({report['split']} buildings, {report['mode']})",
+           ylim=(-0.02, 1.02))
+    ax.legend()
+    fig.tight_layout()
+    path = os.path.join(out, "operating_curve.png")
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)
+    return path
