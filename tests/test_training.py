@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 
 import numpy as np
@@ -133,21 +134,95 @@ def test_dnet_trains_on_frames_through_a_frozen_snet(tmp_path):
     assert raw.steps == 2
 
 
+def _states(model: GONetModel) -> dict[str, dict[str, torch.Tensor]]:
+    """Copies of each sub-net's state (parameters and BatchNorm statistics)."""
+    return {name: {k: v.clone() for k, v in getattr(model, name).state_dict().items()}
+            for name in ("gen", "invg", "dis", "classifier")}
+
+
+def _same(a: dict[str, torch.Tensor], b: dict[str, torch.Tensor]) -> bool:
+    return a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+
+def _with(model: GONetModel, **states) -> GONetModel:
+    """A copy of ``model`` (eval mode) with the given sub-nets' states."""
+    out = copy.deepcopy(model).eval()
+    for name, state in states.items():
+        getattr(out, name).load_state_dict(state)
+    return out
+
+
+@torch.no_grad()
+def _invg_loss(model: GONetModel, data: PanningWindows, lam: float) -> float:
+    """The inverse generator's documented loss, (1 - lam) |x - G(E(x))| + lam |D_f(x) -
+    D_f(G(E(x)))|, averaged over the traversable frames of ``data``."""
+    frames = torch.cat([data[i]["images"][data[i]["traversable"]] for i in range(len(data))])
+    regen = model.gen(model.invg(frames))
+    real, fake = model.dis.features(frames), model.dis.features(regen)
+    pixel = (frames - regen).abs().mean(dim=(1, 2, 3))
+    return float(((1 - lam) * pixel + lam * (real - fake).abs().mean(dim=(1, 2, 3))).mean())
+
+
+@torch.no_grad()
+def _mse(model: GONetModel, data: PanningWindows) -> float:
+    """Mean (p - traversable)^2 over every frame of ``data``'s windows (GONet-t: the LSTM runs
+    over each window from a fresh state)."""
+    errors = []
+    for i in range(len(data)):
+        item, state = data[i], None
+        for t in range(len(item["images"])):
+            p, state = model(item["images"][t:t + 1], state)
+            errors.append(float((p[0] - float(item["traversable"][t])) ** 2))
+    return float(np.mean(errors))
+
+
 @pytest.mark.parametrize("temporal", [False, True])
 def test_gonet_three_stages(tmp_path, temporal):
     torch.manual_seed(0)
     model = GONetModel(4, SIZE, temporal=temporal)
-    config = GONetTrainConfig(out_dir=tmp_path, gan_epochs=1, invg_epochs=1, epochs=3,
-                              patience=1, batch_size=8, max_steps_per_epoch=2, lr=1e-3,
-                              progress=False)
+    # Two GAN steps leave G's BatchNorm running statistics (momentum 0.1) near their initial
+    # values, and G in eval mode then outputs ~3e-4 whatever z is: no inverse generator could
+    # lower its loss. Momentum 1 (statistics of the last batch) and a 20x output layer give G a
+    # range E can use (mean spread of G(z) over z: 0.55 in [-1, 1] units).
+    for bn in (*model.gen.modules(), *model.dis.modules()):
+        if isinstance(bn, torch.nn.modules.batchnorm._BatchNorm):
+            bn.momentum = 1.0
+    with torch.no_grad():
+        model.gen.out.weight.mul_(20.0)
+    initial = _states(model)
+    config = GONetTrainConfig(out_dir=tmp_path, gan_epochs=1, invg_epochs=3, epochs=3,
+                              patience=3, batch_size=8, max_steps_per_epoch=2, lr=3e-3,
+                              classifier_lr=3e-3, progress=False)
     data = PanningWindows(16, k=2)
-    results = train_gonet(model, data, PanningWindows(8, k=2, seed=5), data,
+    labelled = PanningWindows(16, k=2, seed=3)
+    results = train_gonet(model, data, PanningWindows(8, k=2, seed=5), labelled,
                           PanningWindows(8, k=2, seed=6), config)
+    final = _states(model)
     assert list(results) == ["gonet_gan", "gonet_invg", "gonet_classifier"]
     assert results["gonet_gan"].best_val is None and results["gonet_invg"].best_val is not None
     assert 1 <= len(results["gonet_classifier"].history) <= 3
-    for name in results:
-        assert (tmp_path / f"{name}.ckpt.pt").is_file()
+    ckpt = {name: torch.load(tmp_path / f"{name}.ckpt.pt", weights_only=True)
+            for name in results}
+    # 1. the GAN stage changed every parameter of G and D
+    after_gan = ckpt["gonet_gan"]["modules"]
+    for name in ("gen", "dis"):
+        params = {n for n, _ in getattr(model, name).named_parameters()}
+        assert {n for n in params if not torch.equal(after_gan[name][n], initial[name][n])} \
+            == params, name
+    # 2. and 3. leave G and D bit-identical (parameters and BatchNorm statistics)
+    assert _same(final["gen"], after_gan["gen"]) and _same(final["dis"], after_gan["dis"])
+    # 2. E lowers its own loss on its training frames, computed here from its definition with
+    # the G and D above: measured 0.624 -> 0.589 (core and GONet-t alike); bound: a drop > 0.01
+    after_invg = ckpt["gonet_invg"]["best_state"]["invg"]
+    before = _invg_loss(_with(model, invg=initial["invg"]), data, config.invg_lambda)
+    after = _invg_loss(_with(model, invg=after_invg), data, config.invg_lambda)
+    assert after < before - 0.01, (before, after)
+    # 3. the classifier stage leaves E bit-identical and lowers the classifier's MSE on its
+    # training windows: measured 0.254 -> 0.219 (core), 0.250 -> 0.240 (GONet-t); bound 0.003
+    assert _same(final["invg"], after_invg)
+    mse_before = _mse(_with(model, classifier=initial["classifier"]), labelled)
+    mse_after = _mse(model.eval(), labelled)
+    assert mse_after < mse_before - 0.003, (mse_before, mse_after)
     with torch.no_grad():
         p, _ = model.eval()(data[0]["images"])
     assert ((p > 0) & (p < 1)).all()

@@ -84,15 +84,45 @@ def test_person_ahead_is_not_traversable(static_env):
     assert is_traversable(plan, pose, np.array([[x + 0.3, side + 0.05]]))
 
 
-def test_env_label_counts_people():
-    env = gym.make("vunet_gym/Pedestrians-v0", buildings=[DROP_BUILDING], n_people=3).unwrapped
+def _person_scene():
+    """A Pedestrians env with one person and a heading for which every robot pose below
+    (within 1.1 m of the person) has its whole swept footprint (0.80 m from the robot's centre
+    at most) in free space: clearance > 0.85 m. Found by a deterministic search."""
+    for seed in range(20):
+        env = gym.make("vunet_gym/Pedestrians-v0", buildings=[1], n_people=1).unwrapped
+        env.reset(seed=seed)
+        person = env.people_xy[0]
+        for yaw in np.arange(36) * np.pi / 18:
+            poses = [_behind(person, yaw, dx, dy) for dx, dy in PERSON_SPOTS]
+            if env.plan.free_clearance(np.array(poses)[:, :2]).min() > 0.85:
+                return env, person, yaw
+        env.close()
+    raise AssertionError("no open heading around the person in 20 seeds")
+
+
+def _behind(person, yaw, dx, dy):
+    """The robot pose (x, y, yaw) that sees ``person`` at (dx ahead, dy left) in its frame."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.array([person[0] - c * dx + s * dy, person[1] - s * dx - c * dy, yaw])
+
+
+CLOSE = RADIUS + PERSON_RADIUS + 0.15  # 0.58 m ahead: inside the look-ahead, not touching
+EDGE = RADIUS + LOOKAHEAD + PERSON_RADIUS  # 1.03 m: the disc just touches the footprint's end
+SIDE = RADIUS + 0.02 + PERSON_RADIUS  # 0.45 m: the disc just touches the footprint's side
+# (dx ahead, dy left) of the person in the robot frame -> the label that traversability.py's
+# definition gives (footprint RADIUS + LOOKAHEAD long, 2 * (RADIUS + 0.02) wide), 5 cm either
+# side of its edges
+PERSON_SPOTS = {(CLOSE, 0.0): False, (EDGE - 0.05, 0.0): False, (EDGE + 0.05, 0.0): True,
+                (CLOSE, SIDE - 0.05): False, (CLOSE, SIDE + 0.05): True,
+                (CLOSE, -SIDE - 0.05): True, (-CLOSE, 0.0): True}
+
+
+def test_env_label_sees_a_person_in_the_footprint_only():
+    env, person, yaw = _person_scene()
     try:
-        env.reset(seed=0)
-        labels = []
-        for _ in range(30):
-            _, _, term, _, info = env.step(np.zeros(2, np.float32))
-            expected = is_traversable(env.plan, info["pose"], info["people"])
-            labels.append(info["traversable"] == expected)
-        assert all(labels)
+        for (dx, dy), expected in PERSON_SPOTS.items():
+            _, info = env.place_robot(*_behind(person, yaw, dx, dy))
+            np.testing.assert_array_equal(env.people_xy[0], person)  # people stay put
+            assert info["traversable"] is expected and env.traversable() is expected, (dx, dy)
     finally:
         env.close()
