@@ -53,10 +53,12 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
             break
         except FileExistsError:
             continue
+    mode = stat.S_IMODE(tmp.stat().st_mode)
     try:
         yield tmp
         if not tmp.is_file():
             raise FileNotFoundError(f"the writer of {path} left no file at {tmp}")
+        os.chmod(tmp, mode)  # some writers (safetensors) recreate the file as 0600
         fd = os.open(tmp, os.O_RDONLY)
         try:
             os.fsync(fd)
