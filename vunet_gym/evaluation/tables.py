@@ -157,9 +157,11 @@ def _accuracy(p: np.ndarray, labels: np.ndarray, p_min: float = 0.5) -> float:
 
 
 def evaluate(root: str, out: str, weights_dir: Path = WEIGHTS_DIR, per_class: int = 200,
-             seed: int = 0, progress: bool = True) -> dict:
+             seed: int = 0, progress: bool = True, synthesis: bool = True) -> dict:
     """Compute every table and the figure; writes ``out/tables.md``, ``out/tables.json``,
-    ``out/fig5_static.png`` and ``out/fig5_dynamic.png``. Returns the JSON dict."""
+    ``out/fig5_static.png`` and ``out/fig5_dynamic.png``. Returns the JSON dict. Without
+    ``synthesis``, only the traversability rows (GONet, GONet-t, FloorNet, the k-step table and
+    the floor maps' IoU): Tables I and II and the figures are skipped."""
     os.makedirs(out, exist_ok=True)
     models = Models(weights_dir)
     synth = {kind: all_windows(_episodes(root, [kind], "test")) for kind in SYNTHESIS_SETS}
@@ -190,7 +192,7 @@ def evaluate(root: str, out: str, weights_dir: Path = WEIGHTS_DIR, per_class: in
             results["floornet_real"][name] = _accuracy(
                 models.floor_traversability(t.images[:, -1]), t.labels)
     kinect = _kinect(root, models, trav, seed)
-    rows = [("(a) Kinect", None, None)] + TABLE2
+    rows = [("(a) Kinect", None, None)] + (TABLE2 if synthesis else [])
     for label, snet, dnet in tqdm(rows, desc="Table II", disable=not progress):
         if snet is None:
             results["table2"][label] = kinect
@@ -202,7 +204,7 @@ def evaluate(root: str, out: str, weights_dir: Path = WEIGHTS_DIR, per_class: in
             p = models.gonet.traversability(predict(model, by_k[1])[:, -1])
             row[f"acc_{name}"] = _accuracy(p, by_k[1].labels)
         results["table2"][label] = row
-    for label, dnet in tqdm(TABLE1, desc="Table I", disable=not progress):
+    for label, dnet in tqdm(TABLE1 if synthesis else [], desc="Table I", disable=not progress):
         gs3 = synth["gs3"]
         pred = predict(models.predictor("snet", dnet), gs3)[:, -1]
         results["table1"][label] = _synthesis(pred, gs3.images[:, -1])
@@ -222,7 +224,8 @@ def evaluate(root: str, out: str, weights_dir: Path = WEIGHTS_DIR, per_class: in
         for name, kinds in (("gs2", ("gs2",)), ("people", ("gs3-moving", "ped"))):
             results["floor_map_iou"][name] = future_map_iou(root, vunet, models.floornet, kinds,
                                                             progress=progress)
-    _figures(models, synth, out)
+    if synthesis:
+        _figures(models, synth, out)
     files.write_json(os.path.join(out, "tables.json"), results)
     files.write_text(os.path.join(out, "tables.md"), format_tables(results))
     return results
@@ -274,13 +277,14 @@ def _figures(models: Models, synth: dict[str, Targets], out: str, rows: int = 3)
 
 def format_tables(results: dict) -> str:
     """Markdown for the JSON of :func:`evaluate`."""
-    lines = ["### Table I: DNet variants, fixed robot among people (gs3 test), L1 / SSIM", "",
+    lines = [] if not results["table1"] else [
+             "### Table I: DNet variants, fixed robot among people (gs3 test), L1 / SSIM", "",
              "| | " + " | ".join(results["table1"]) + " |",
              "|---|" + "---|" * len(results["table1"]),
              "| L1 | " + " | ".join(f"{v['l1']:.3f}" for v in results["table1"].values()) + " |",
              "| SSIM | " + " | ".join(f"{v['ssim']:.3f}" for v in results["table1"].values())
-             + " |", "",
-             "### Table II: view synthesis (L1 / SSIM) and future traversability accuracy", "",
+             + " |", ""]
+    lines += ["### Table II: view synthesis (L1 / SSIM) and future traversability accuracy", "",
              "| model | gs2 static | gs3 people, fixed robot | gs3-moving people + robot "
              "| ped crossing | acc. gs2+gs3 | acc. ped |", "|---|---|---|---|---|---|---|"]
     for label, row in results["table2"].items():
