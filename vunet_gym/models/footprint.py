@@ -11,9 +11,13 @@ the centre of the robot's disc, looking along +x; the floor is the plane z = 0. 
   arc, outside the disc it covers now (that floor is under the robot already). Driving on the
   spot or backwards sweeps no floor ahead: an empty mask.
 - :func:`footprint_scores`: a map's traversable probability for a footprint: the
-  ``QUANTILE``-quantile of its floor probabilities over the mask's pixels (a few non-floor
-  pixels anywhere in the footprint make it unsafe; things beside it do not count), 1 for an
-  empty mask.
+  ``QUANTILE``-quantile of its floor probabilities over the mask's pixels (one non-floor pixel
+  anywhere in the footprint makes it unsafe; things beside it do not count), 1 for an empty
+  mask. The minimum, because an obstacle at the footprint's far end covers few pixels: scored
+  on the one-bit label's own footprint, the true floor labels agree with the label on 0.988 of
+  the balanced test picks when any non-floor pixel counts and on 0.895 when 1 % may be
+  non-floor; FloorNet's maps reach 0.815 / 0.880 (val / test picks) with the minimum against
+  0.782 / 0.735 with the 5 % quantile first tried.
 - :func:`label_mask`: the pixels of the one-bit label's footprint (the robot's width, from its
   centre to ``LABEL_LOOKAHEAD`` beyond its front edge, straight ahead), so a floor map can be
   scored on the same question GONet answers.
@@ -39,7 +43,7 @@ from vunet_gym.envs.lens import fisheye_directions, project_fisheye
 
 FOOTPRINT_MARGIN = 0.03  # metres added to the disc's radius
 LOOKAHEAD = 0.10  # metres of arc beyond one period's travel
-QUANTILE = 0.05
+QUANTILE = 0.0
 LABEL_LOOKAHEAD = 0.6  # metres: envs.traversability.LOOKAHEAD, the one-bit label's
 _LABEL_MARGIN = 0.02  # metres beside the disc, as the label's
 _ARC_STEP = 0.02  # metres between the disc centres sampled along an arc
