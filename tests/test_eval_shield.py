@@ -84,6 +84,8 @@ def test_tiny_grid_writes_tables_and_resumes(tmp_path, monkeypatch):
     assert by["none"]["violations"] >= 1 and by["depth"]["avoided"] is not None
     for name in ("results.json", "results.md", "eval_shield.png"):
         assert os.path.getsize(tmp_path / name) > 0
+    table = (tmp_path / "results.md").read_text()
+    assert "| failures |" in table and "Ran with code" in table  # failures in every table
     cell = tmp_path / "cells" / "Static-reckless-depth.json"
     data = json.loads(cell.read_text())
     assert data["complete"] and len(data["episodes"]) == 2
