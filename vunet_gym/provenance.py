@@ -15,15 +15,19 @@ WEIGHTS_DIR = _PACKAGE / "weights"
 
 @functools.cache
 def source_digest() -> str:
-    """First 12 hex digits of the SHA-256 over the Python sources of vunet_gym, its envs and
-    shields (as installed), in a fixed order: any code change gives another digest."""
+    """First 12 hex digits of the SHA-256 over the Python sources a closed-loop result depends
+    on (as installed, in a fixed order): the world (envs), the shields, the models and the
+    evaluation. A change there gives another digest; the CLI, apps, benchmarks, training and
+    docs do not enter."""
     import vunet_gym.envs
     import vunet_gym.shields
 
     digest = hashlib.sha256()
-    for root in (_PACKAGE, *(Path(m.__file__).parent for m in (vunet_gym.envs, vunet_gym.shields))):
+    roots = (Path(vunet_gym.envs.__file__).parent, Path(vunet_gym.shields.__file__).parent,
+             _PACKAGE / "models", _PACKAGE / "evaluation")
+    for root in roots:
         for path in sorted(root.rglob("*.py")):
-            digest.update(str(path.relative_to(root)).encode())
+            digest.update(f"{root.name}/{path.relative_to(root)}".encode())
             digest.update(path.read_bytes())
     return digest.hexdigest()[:12]
 
