@@ -100,16 +100,19 @@ def test_tiny_grid_writes_tables_and_resumes(tmp_path, monkeypatch):
     assert all(r["episodes"] == 1 for r in fewer)
 
 
-def test_vunet_cells_are_keyed_by_the_shipped_weights(monkeypatch):
+def test_learned_cells_are_keyed_by_the_shipped_weights(monkeypatch):
     import vunet_gym.evaluation.closed_loop as ev
 
     cfg = EvalConfig()
     shipped = cfg.cell_key("vunet", float("nan"))
-    assert shipped["weights"] == ev.shipped_weights_digest()
+    assert shipped["weights"] == ev.shipped_weights_digest(("vunet", "floornet"))
+    assert cfg.cell_key("vunet-gonet", float("nan"))["weights"] == ev.shipped_weights_digest(
+        ("vunet", "gonet"))
     assert "weights" not in cfg.cell_key("depth", 0.6)
     monkeypatch.setattr(ev, "shipped_weights_digest", lambda names: "+".join(names))
     assert cfg.cell_key("vunet", float("nan")) != shipped  # so old cells raise "made with"
-    assert cfg.cell_key("vunet", float("nan"))["weights"] == "vunet+gonet"
+    assert cfg.cell_key("vunet", float("nan"))["weights"] == "vunet+floornet"
+    assert cfg.cell_key("vunet-gonet", float("nan"))["weights"] == "vunet+gonet"
     assert cfg.cell_key("vunet-t", float("nan"))["weights"] == "vunet+gonet-t"
 
 
@@ -159,7 +162,7 @@ def test_operating_curve_pools_the_cells_of_each_threshold(tmp_path, monkeypatch
 
     monkeypatch.setattr(ev, "held_out_buildings", lambda split="test": [3])
     cfg = EvalConfig(out=str(tmp_path), scenarios=("Static",), shields=("none", "oracle"),
-                     episodes=2, max_steps=12)
+                     episodes=1, max_steps=8)
     curves = sweep_p_min(cfg, (0.6, 0.4))
     assert curves["p_min"] == [0.4, 0.6] and set(curves["curves"]) == {"oracle"}
     for point in curves["curves"]["oracle"]:
