@@ -1,4 +1,5 @@
-"""Writing frames to MP4 and PNG strips (OpenCV, no extra codecs needed)."""
+"""Writing frames to MP4 (OpenCV, no extra codecs needed), GIF (Pillow, which imageio
+installs) and PNG strips."""
 
 from __future__ import annotations
 
@@ -6,6 +7,7 @@ from collections.abc import Sequence
 
 import cv2
 import numpy as np
+from PIL import Image
 
 from vunet_gym.files import atomic_path
 
@@ -22,6 +24,23 @@ def write_mp4(path: str, frames: Sequence[np.ndarray], fps: float = 3.0) -> str:
         for frame in frames:
             writer.write(cv2.cvtColor(np.ascontiguousarray(frame), cv2.COLOR_RGB2BGR))
         writer.release()
+    return path
+
+
+def write_gif(path: str, frames: Sequence[np.ndarray], fps: float = 3.0,
+              colours: int = 256) -> str:
+    """Write uint8 RGB frames (all the same (H, W, 3)) as a looping GIF at ``fps`` frames/s,
+    atomically; each frame gets its own adaptive palette of ``colours`` (2-256, fewer = a
+    smaller file), without dithering."""
+    if not frames:
+        raise ValueError("write_gif needs at least one frame")
+    if not 2 <= colours <= 256:
+        raise ValueError(f"colours must be in 2..256, got {colours}")
+    images = [Image.fromarray(np.ascontiguousarray(f)).quantize(colours, dither=Image.Dither.NONE)
+              for f in frames]
+    with atomic_path(path) as tmp:
+        images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:],
+                       duration=round(1000 / fps), loop=0)
     return path
 
 

@@ -10,15 +10,15 @@ import sys
 def _demo(args: argparse.Namespace) -> None:
     from vunet_gym.apps.demo import DEMO_BUILDING, DEMO_SEED, run_demo
 
-    s = run_demo(args.out, steps=args.steps, driver=args.driver,
-                 seed=DEMO_SEED if args.seed is None else args.seed,
+    s = run_demo(args.out, steps=args.steps, driver=args.driver, shield_name=args.shield,
+                 threads=args.threads, seed=DEMO_SEED if args.seed is None else args.seed,
                  building=DEMO_BUILDING if args.building is None else args.building)
     end = {"goal": "at the goal", "collision": "in a collision", "fall": "in a fall",
            "steps": "at the step limit"}[s["end"]]
-    print(f"demo: a {s['driver']} teleoperator under the multi-path VUNet shield in building "
-          f"{s['building']} (seed {s['seed']}), {s['steps']} periods ({s['seconds']:.1f} s), "
-          f"ended {end}: {s['steers']} steer(s) + {s['stops']} stop(s) = "
-          f"{s['interventions']} intervention(s), {s['alarms']} alarm(s), "
+    print(f"demo: a {s['driver']} teleoperator under the multi-path {s['shield']} shield in "
+          f"building {s['building']} (seed {s['seed']}), {s['steps']} periods "
+          f"({s['seconds']:.1f} s), ended {end}: {s['steers']} steer(s) + {s['slows']} slow(s) + "
+          f"{s['stops']} stop(s) = {s['interventions']} intervention(s), {s['alarms']} alarm(s), "
           f"{s['collisions']} collision(s), {s['falls']} fall(s), {s['goals']} goal(s) reached, "
           f"{s['distance_m']:.1f} m driven")
     print(f"video: {s['video']}")
@@ -72,10 +72,12 @@ def _evaluate(args: argparse.Namespace) -> None:
     from vunet_gym.evaluation.tables import evaluate, format_tables
 
     results = evaluate(args.data, args.out, weights_dir=args.weights_dir,
-                       per_class=args.per_class, seed=args.seed)
+                       per_class=args.per_class, seed=args.seed,
+                       synthesis=not args.traversability_only)
     print(format_tables(results))
     print(f"tables:  {args.out}/tables.md, {args.out}/tables.json")
-    print(f"figures: {args.out}/fig5_static.png, {args.out}/fig5_dynamic.png")
+    if not args.traversability_only:
+        print(f"figures: {args.out}/fig5_static.png, {args.out}/fig5_dynamic.png")
 
 
 def _bench(args: argparse.Namespace) -> None:
@@ -114,20 +116,27 @@ def build_parser() -> argparse.ArgumentParser:
         "Units: metres, seconds, radians; twists are [v m/s, omega rad/s].")
     sub = parser.add_subparsers(dest="command", required=True)
 
-    demo = sub.add_parser("demo", help="a shielded commuter among crossing people with the "
-                          "shipped weights: video, GIF, Fig. 7-like PNG, camera views")
+    demo = sub.add_parser("demo", help="a shielded reckless teleoperator among crossing people "
+                          "with the shipped weights: video, GIF, Fig. 7-like PNG, camera views")
     demo.add_argument("--out", default="out/demo", help="output folder (default: out/demo)")
-    demo.add_argument("--steps", type=int, default=90,
+    demo.add_argument("--steps", type=int, default=60,
                       help="most control periods of 1/3 s to drive; the episode also ends at "
-                      "the goal or on a collision or fall (default: 90 = 30 s)")
+                      "the goal or on a collision or fall (default: 60 = 20 s)")
     demo.add_argument("--seed", type=int, default=None,
                       help="reset seed: start pose, goal, people (default: the demo scene's)")
     demo.add_argument("--building", type=int, default=None,
                       help="building seed (default: the demo scene's)")
-    demo.add_argument("--driver", default="commuter",
-                      choices=["commuter", "careful", "reckless", "noisy"],
-                      help="scripted teleoperator; commuter: full speed along the shortest path "
-                      "to the goal, ignoring people (default: commuter)")
+    demo.add_argument("--driver", default="reckless",
+                      choices=["reckless", "commuter", "careful", "noisy"],
+                      help="scripted teleoperator; reckless: full speed at the nearest obstacle "
+                      "or person, turning a while when held; commuter: full speed along the "
+                      "shortest path to the goal, ignoring people (default: reckless)")
+    demo.add_argument("--shield", default="vunet", choices=["vunet", "vunet-gonet"],
+                      help="multi-path shield: vunet (VUNet + FloorNet footprints) or "
+                      "vunet-gonet (VUNet + GONet, the paper's) (default: vunet)")
+    demo.add_argument("--threads", type=int, default=1,
+                      help="torch threads for the shield's nets (default: 1; two on two cores "
+                      "shared with other jobs were several times slower)")
     demo.set_defaults(func=_demo)
 
     gen = sub.add_parser("generate", help="generate a synthetic GO-Stanford-style data set "
@@ -203,6 +212,9 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--per-class", type=int, default=200,
                     help="balanced traversability set size per class (default: 200)")
     ev.add_argument("--seed", type=int, default=0, help="selection seed (default: 0)")
+    ev.add_argument("--traversability-only", action="store_true",
+                    help="only the traversability rows (GONet, FloorNet, k steps ahead, the "
+                    "floor maps' IoU), not Tables I/II's view synthesis or the figures")
     ev.set_defaults(func=_evaluate)
 
     stats = sub.add_parser("data-stats", help="counts per split and kind, label balance, twist "
