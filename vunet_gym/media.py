@@ -65,3 +65,13 @@ def strip(images: Sequence[np.ndarray], columns: int, labels: Sequence[str] = ()
             cv2.putText(out, labels[i], (c * w + 2, r * (h + 16) + h + 12),
                         cv2.FONT_HERSHEY_SIMPLEX, 0.35, (0, 0, 0), 1, cv2.LINE_AA)
     return out
+
+
+def write_figure(path: str, fig, dpi: int = 110) -> str:
+    """Save a matplotlib figure as PNG atomically and close it."""
+    import matplotlib.pyplot as plt
+
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=dpi, format="png")
+    plt.close(fig)
+    return path

@@ -108,6 +108,17 @@ class WindowDataset(Dataset):
                 "free_distance": torch.from_numpy(ep["free_distance"][sl].astype(np.float32))}
 
 
+def _every_frame(root: str, kinds: Sequence[str] | str, split: str, stride: int,
+                 label: str) -> tuple[np.ndarray, np.ndarray]:
+    """(images, ``label`` array) of every ``stride``-th frame of the episodes of ``kinds`` in
+    ``split``, concatenated; ValueError if there are none."""
+    eps = [load_episode(p) for p in episode_files(root, kinds, split)]
+    if not eps:
+        raise ValueError(f"no episodes of {kinds} in split {split!r} under {root!r}")
+    return (np.concatenate([e["images"][::stride] for e in eps]),
+            np.concatenate([e[label][::stride] for e in eps]))
+
+
 class FrameDataset(Dataset):
     """Single frames and traversability labels, from ``(image uint8 HxWx3, label)`` arrays."""
 
@@ -119,11 +130,7 @@ class FrameDataset(Dataset):
     @classmethod
     def from_episodes(cls, root: str, kinds: Sequence[str] | str, split: str,
                       stride: int = 1) -> FrameDataset:
-        eps = [load_episode(p) for p in episode_files(root, kinds, split)]
-        if not eps:
-            raise ValueError(f"no episodes of {kinds} in split {split!r} under {root!r}")
-        return cls(np.concatenate([e["images"][::stride] for e in eps]),
-                   np.concatenate([e["traversable"][::stride] for e in eps]))
+        return cls(*_every_frame(root, kinds, split, stride, "traversable"))
 
     def __len__(self) -> int:
         return len(self.labels)
@@ -145,11 +152,7 @@ class FloorFrames(Dataset):
     def from_episodes(cls, root: str, kinds: Sequence[str] | str, split: str,
                       stride: int = 1) -> FloorFrames:
         """Every ``stride``-th frame of the episodes of ``kinds`` in ``split``."""
-        eps = [load_episode(p) for p in episode_files(root, kinds, split)]
-        if not eps:
-            raise ValueError(f"no episodes of {kinds} in split {split!r} under {root!r}")
-        return cls(np.concatenate([e["images"][::stride] for e in eps]),
-                   np.concatenate([e["floor"][::stride] for e in eps]))
+        return cls(*_every_frame(root, kinds, split, stride, "floor"))
 
     def __len__(self) -> int:
         return len(self.floor)

@@ -15,7 +15,8 @@ import os
 from typing import Any
 
 from vunet_gym.evaluation.closed_loop import EvalConfig, run_eval
-from vunet_gym.files import atomic_path, write_json
+from vunet_gym.files import write_json
+from vunet_gym.media import write_figure
 
 
 def _pooled(results: list[dict[str, Any]], shield: str) -> dict[str, float | None]:
@@ -76,7 +77,5 @@ def plot_curves(report: dict[str, Any], out: str) -> str:
     ax.legend()
     fig.tight_layout()
     path = os.path.join(out, "operating_curve.png")
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
-    plt.close(fig)
+    write_figure(path, fig)
     return path

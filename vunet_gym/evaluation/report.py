@@ -6,7 +6,7 @@ from typing import Any
 
 import numpy as np
 
-from vunet_gym.files import atomic_path
+from vunet_gym.media import write_figure
 
 
 def _fmt(x: Any, spec: str = ".2f") -> str:
@@ -78,9 +78,7 @@ def plot_results(results: list[dict[str, Any]], path: str) -> str:
             axes[row, col].set_ylabel(label)
     axes[0, 0].legend()
     fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
-    plt.close(fig)
+    write_figure(path, fig)
     return path
 
 

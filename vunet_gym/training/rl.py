@@ -48,6 +48,7 @@ from vunet_gym.datasets.splits import split_buildings
 from vunet_gym.envs.constants import V_MAX, W_MAX
 from vunet_gym.envs.registration import SCENARIOS
 from vunet_gym.files import atomic_path, write_json, write_text
+from vunet_gym.media import write_figure
 
 STATE_FILE = "state.json"
 SCAN_BINS = 8
@@ -372,9 +373,7 @@ def compare_runs(out: str) -> dict[str, Any]:
     ax_cost.legend()
     fig.tight_layout()
     plot = os.path.join(out, "train_rl.png")
-    with atomic_path(plot) as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
-    plt.close(fig)
+    write_figure(plot, fig)
     lines = [f"# Shielded PPO (cost compared at {equal} steps)", "",
              "| shield | steps | cost at equal steps | cumulative cost | steps/s | "
              "training success (last 20 %) | eval success | eval cost / episode |",
