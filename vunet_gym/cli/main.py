@@ -7,6 +7,17 @@ import json
 import sys
 
 
+def add_backend_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--backend`` and ``--ray-address`` (:mod:`vunet_gym.backends`)."""
+    parser.add_argument("--backend", choices=["local", "ray"], default="local",
+                        help="where jobs run: local processes, or Ray tasks (needs pip install "
+                        '-e ".[distributed]"; on a cluster OUT must be a path every node can '
+                        "reach) (default: local)")
+    parser.add_argument("--ray-address", default=None,
+                        help="Ray cluster to join (auto, or HOST:6379 of its head node); "
+                        "default: start a local Ray for this run")
+
+
 def _demo(args: argparse.Namespace) -> None:
     from vunet_gym.apps.demo import DEMO_BUILDING, DEMO_SEED, run_demo
 
@@ -36,11 +47,13 @@ def _generate(args: argparse.Namespace) -> None:
     episodes = args.episodes or DEFAULT_EPISODES[args.kind]
     cfg = GenConfig(args.kind, args.out, episodes, args.steps, args.seed, args.buildings,
                     args.depth)
-    s = generate(cfg, workers=args.workers, splits=tuple(args.splits.split(",")),
-                 overwrite=args.overwrite)
+    workers = args.workers or (2 if args.backend == "local" else None)
+    s = generate(cfg, workers=workers, splits=tuple(args.splits.split(",")),
+                 overwrite=args.overwrite, backend=args.backend, address=args.ray_address)
     print(f"{args.kind}: {s['generated']} episode(s) generated, {s['skipped']} already there; "
           f"{s['frames_generated']} frames in {s['seconds']:.1f} s "
-          f"({s['frames_per_s']:.1f} frames/s); {s['total_episodes']} episodes under {args.out}")
+          f"({s['frames_per_s']:.1f} frames/s, {s['backend']} x {s['workers']}); "
+          f"{s['total_episodes']} episodes under {args.out}")
 
 
 def _data_stats(args: argparse.Namespace) -> None:
@@ -89,12 +102,21 @@ def _bench(args: argparse.Namespace) -> None:
     if args.what == "data":
         from vunet_gym.bench.data import bench_data
 
-        result = bench_data(episodes=args.episodes)
+        result = bench_data(episodes=args.episodes, backend=args.backend)
         if args.json:
             print(json.dumps(result))
             return
-        print(f"gs2 generation: {result['frames_per_s_1']:.1f} frames/s with 1 worker, "
-              f"{result['frames_per_s_2']:.1f} frames/s with 2 workers (target >= 60)")
+        if args.backend == "local":
+            print(f"gs2 generation: {result['frames_per_s_1']:.1f} frames/s with 1 worker, "
+                  f"{result['frames_per_s_2']:.1f} frames/s with 2 workers (target >= 60)")
+            return
+        for name in ("local", "ray"):
+            print(f"gs2 generation, {name}: {result[f'frames_per_s_{name}_1']:.1f} frames/s "
+                  f"with 1 worker, {result[f'frames_per_s_{name}_2']:.1f} with 2 "
+                  f"(x{result[f'scaling_{name}']:.2f})")
+        print(f"ray / local with 2 workers: {result['ray_vs_local_2']:.0%} (target >= 90 %); "
+              f"same bytes: {result['identical']}; Ray start-up "
+              f"{result['ray_startup_s_2']:.1f} s (not counted)")
     if args.what == "world":
         from vunet_gym.bench.world import bench_world
 
@@ -154,7 +176,10 @@ def build_parser() -> argparse.ArgumentParser:
                      "episodes are named KIND_sSEED_INDEX.h5, so runs can share a folder")
     gen.add_argument("--buildings", type=int, default=40,
                      help="building pool size, split 70/15/15 by building (default: 40)")
-    gen.add_argument("--workers", type=int, default=2, help="processes (default: 2)")
+    gen.add_argument("--workers", type=int, default=None,
+                     help="episodes at once: local processes (default: 2), or Ray tasks in "
+                     "flight (default: every CPU of the Ray cluster)")
+    add_backend_arguments(gen)
     gen.add_argument("--depth", action="store_true", help="also store the Kinect-like depth "
                      "(reruns episodes stored without it; their images come out identical)")
     gen.add_argument("--splits", default="train,val,test",
@@ -172,7 +197,8 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("name", choices=NAMES, help="snet (ED+S), dnet (U-net+S+M, needs snet), "
                        "gonet, gonet-t (GONet-t's LSTM classifier on the trained gonet), "
                        "floornet (the dense drivable-floor estimator, on real frames and VUNet's "
-                       "predictions), or a baseline of Tables I/II")
+                       "predictions), floornet-future (two frames -> the floor now and 4 periods "
+                       "ahead, in the current view), or a baseline of Tables I/II")
     train.add_argument("--data", default="data", help="data set folder (default: data)")
     train.add_argument("--runs", default="runs", help="checkpoints and TensorBoard logs go in "
                        "RUNS/NAME (default: runs)")
@@ -234,6 +260,9 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--profile", type=int, default=0,
                        help="shield: also profile N multi-path decisions and list the ops that "
                        "take the most time (default: 0, none)")
+    bench.add_argument("--backend", choices=["local", "ray"], default="local",
+                       help="data: ray also times a local Ray with 1 and 2 CPUs beside the "
+                       "local pool on the same job and checks the bytes match (default: local)")
     bench.add_argument("--json", action="store_true", help="print one JSON object")
     bench.set_defaults(func=_bench)
 

@@ -44,14 +44,17 @@ def _eval_shield(args: argparse.Namespace) -> None:
     if args.sweep_p_min:
         from vunet_gym.evaluation.operating_curve import sweep_p_min
 
-        curves = sweep_p_min(cfg, args.sweep_p_min, workers=args.workers)
+        if args.backend != "local":
+            raise ValueError("--sweep-p-min runs on the local backend only (--workers N)")
+        curves = sweep_p_min(cfg, args.sweep_p_min, workers=args.workers or 1)
         for shield, points in curves["curves"].items():
             print(f"{shield:11s} " + "  ".join(
                 f"p_min {p['p_min']:g}: avoided {_pct(p['avoided'])}, false stops "
                 f"{_pct(p['false_stop_rate'], '.1%')}" for p in points))
         print(f"curves: {curves['json']} and {curves['plot']}")
         return
-    report = run_eval(cfg, workers=args.workers)
+    report = run_eval(cfg, workers=args.workers or (1 if args.backend == "local" else None),
+                      backend=args.backend, address=args.ray_address)
     print(f"depth threshold {report['depth_threshold']['threshold']:.2f} m")
     for r in report["results"]:
         if r["shield"] == "none":
@@ -91,6 +94,7 @@ def _teleop(args: argparse.Namespace) -> None:
 
 def add_shield_commands(sub: argparse._SubParsersAction) -> None:
     """Register the shield subcommands (eval-shield, train-rl, teleop) on ``sub``."""
+    from vunet_gym.cli.main import add_backend_arguments
     from vunet_gym.envs.drivers import EVAL_STYLES as DRIVERS
     from vunet_gym.envs.registration import SCENARIOS
     from vunet_gym.evaluation.closed_loop import SHIELD_CHOICES, SHIELD_NAMES
@@ -139,8 +143,10 @@ def add_shield_commands(sub: argparse._SubParsersAction) -> None:
                     "reckless drivers at each (into OUT/p_min-<value>/) and write each shield's "
                     "operating curve, avoided against false stops, to OUT/operating_curve.json "
                     "and .png (pick the point on --split val)")
-    ev.add_argument("--workers", type=int, default=1,
-                    help="processes, one cell each (default: 1)")
+    ev.add_argument("--workers", type=int, default=None,
+                    help="cells at once: local processes (default: 1), or Ray tasks in flight "
+                    "(default: every CPU of the Ray cluster)")
+    add_backend_arguments(ev)
     ev.set_defaults(func=_eval_shield)
 
     rl = sub.add_parser(

@@ -29,15 +29,15 @@ with the same seed shares the same held-out buildings.
 from __future__ import annotations
 
 import hashlib
-import multiprocessing as mp
 import os
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import h5py
 import numpy as np
 from tqdm import tqdm
 
+from vunet_gym.backends import make_backend, require_dir
 from vunet_gym.datasets.splits import KINDS, SPLITS, building_splits
 from vunet_gym.files import atomic_path, is_temp, remove_stale_temps, write_json
 
@@ -193,7 +193,9 @@ def read_episode_attrs(path: str) -> dict:
 
 
 def _run_one(args: tuple[GenConfig, int]) -> dict:
-    return record_episode(*args)
+    cfg, index = args
+    require_dir(os.path.dirname(episode_path(cfg, index)))
+    return record_episode(cfg, index)
 
 
 def write_manifest(root: str) -> dict:
@@ -212,18 +214,22 @@ def write_manifest(root: str) -> dict:
     return manifest
 
 
-def generate(cfg: GenConfig, workers: int = 1, progress: bool = True,
-             splits: tuple[str, ...] = SPLITS, overwrite: bool = False) -> dict:
-    """Generate every missing episode of ``cfg`` whose building is in ``splits``, with
-    ``workers`` processes; returns a summary.
+def generate(cfg: GenConfig, workers: int | None = 1, progress: bool = True,
+             splits: tuple[str, ...] = SPLITS, overwrite: bool = False, backend: str = "local",
+             address: str | None = None) -> dict:
+    """Generate every missing episode of ``cfg`` whose building is in ``splits`` on
+    ``backend`` (:mod:`vunet_gym.backends`: "local" with ``workers`` processes, or "ray" with
+    at most ``workers`` tasks in flight, None = every CPU of the cluster at ``address``);
+    returns a summary (``seconds`` and ``frames_per_s`` exclude ``startup_s``, the backend's
+    start).
 
-    Finished, readable episode files are skipped (resume); unreadable ones are regenerated, and
-    with ``cfg.depth`` so are files without depth (the same seed gives the same frames, so this
-    adds depth to an existing data set). Files made with other ``run_settings`` (steps, building
-    pool) raise ValueError naming them, unless ``overwrite`` regenerates them.
+    Each job writes its episode file atomically under ``cfg.out`` (on a Ray cluster a path
+    every node can reach), so the backend changes no byte. Finished, readable episode files
+    are skipped (resume); unreadable ones are regenerated, and with ``cfg.depth`` so are files
+    without depth (the same seed gives the same frames, so this adds depth to an existing data
+    set). Files made with other ``run_settings`` (steps, building pool) raise ValueError naming
+    them, unless ``overwrite`` regenerates them.
     """
-    if workers < 1:
-        raise ValueError(f"workers must be >= 1, got {workers}")
     bad = set(splits) - set(SPLITS)
     if bad or not splits:
         raise ValueError(f"splits must be a non-empty subset of {SPLITS}, got {splits}")
@@ -260,31 +266,27 @@ def generate(cfg: GenConfig, workers: int = 1, progress: bool = True,
         raise ValueError(f"{len(other)} episode file(s) in {folder} were made with other "
                          f"settings (e.g. {os.path.basename(path)}: {settings}): pass the same "
                          "settings to resume, --overwrite to regenerate them, or another --out")
+    t_start = time.perf_counter()
+    # forked workers must not reuse the parent's pybullet client: start with no envs
+    runner = make_backend(backend, workers, address, start_method="fork",
+                          initializer=_worker_env.clear)
     t0 = time.perf_counter()
     frames = 0
     bar = tqdm(total=wanted, initial=wanted - len(todo), desc=f"generate {cfg.kind}",
                unit="ep", disable=not progress)
-    jobs = [(cfg, i) for i in todo]
-    if workers == 1:
-        results = map(_run_one, jobs)
-        pool = None
-    else:
-        # forked workers must not reuse the parent's pybullet client: start with no envs
-        pool = mp.get_context("fork").Pool(workers, initializer=_worker_env.clear)
-        results = pool.imap_unordered(_run_one, jobs)
+    jobs = [(replace(cfg, out=os.path.abspath(cfg.out)), i) for i in todo]  # workers' cwd
     try:
-        for res in results:
+        for res in runner.map_unordered(_run_one, jobs):
             frames += res["frames"]
             bar.update(1)
             bar.set_postfix(frames=frames)
+        elapsed = time.perf_counter() - t0
     finally:
         bar.close()
-        if pool is not None:
-            pool.close()
-            pool.join()
-    elapsed = time.perf_counter() - t0
+        runner.close()
     manifest = write_manifest(cfg.out)
-    return {"config": asdict(cfg), "generated": len(todo), "skipped": wanted - len(todo),
-            "frames_generated": frames, "seconds": elapsed,
+    return {"config": asdict(cfg), "backend": backend, "workers": runner.workers,
+            "generated": len(todo), "skipped": wanted - len(todo), "frames_generated": frames,
+            "seconds": elapsed, "startup_s": t0 - t_start,
             "frames_per_s": frames / elapsed if elapsed > 0 else 0.0,
             "total_episodes": len(manifest["episodes"])}

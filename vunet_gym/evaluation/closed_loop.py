@@ -23,13 +23,14 @@ from __future__ import annotations
 import json
 import os
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 import numpy as np
 from tqdm import tqdm
 
 from vunet_gym import __version__
+from vunet_gym.backends import make_backend, require_dir
 from vunet_gym.datasets.splits import split_buildings
 from vunet_gym.envs.drivers import EVAL_STYLES as DRIVERS
 from vunet_gym.envs.drivers import make_driver
@@ -207,6 +208,7 @@ def _run_cell_job(job: tuple) -> tuple[str, str, str, int]:
 
     torch.set_num_threads(1)
     cfg, scenario, driver, shield, threshold = job
+    require_dir(os.path.dirname(cell_path(cfg.out, scenario, driver, shield)))
     return scenario, driver, shield, len(run_cell(cfg, scenario, driver, shield, threshold))
 
 
@@ -248,8 +250,13 @@ def fit_threshold(cfg: EvalConfig) -> dict[str, float]:
 
 
 # ---------------------------------------------------------------------------- driver
-def run_eval(cfg: EvalConfig, workers: int = 1) -> dict[str, Any]:
+def run_eval(cfg: EvalConfig, workers: int | None = 1, backend: str = "local",
+             address: str | None = None) -> dict[str, Any]:
     """Run every cell of ``cfg`` (resuming finished episodes), then write the tables and plot.
+    The cells run in this process (``backend`` "local", one worker) or one job each on
+    ``backend`` (:mod:`vunet_gym.backends`; ``workers`` None: every CPU of the Ray cluster at
+    ``address``), writing their files under ``cfg.out``; the backend is not in a cell's key, so
+    cells are reused across backends.
 
     Returns ``{"results": [cell summaries], "depth_threshold": {...}, "markdown": path,
     "json": path, "plot": path}``.
@@ -263,17 +270,20 @@ def run_eval(cfg: EvalConfig, workers: int = 1) -> dict[str, Any]:
     shields = ("none", *[s for s in cfg.shields if s != "none"])  # the reference runs first
     cells = [(s, d, sh) for s in cfg.scenarios for d in cfg.drivers for sh in shields]
     with tqdm(total=len(cells) * cfg.episodes, desc="eval-shield", unit="episode") as bar:
-        if workers <= 1:
+        if backend == "local" and (workers or 1) <= 1:
             for scenario, driver, shield in cells:
                 bar.set_postfix_str(f"{scenario}/{driver}/{shield}")
                 run_cell(cfg, scenario, driver, shield, threshold["threshold"], bar)
         else:
-            import multiprocessing as mp
-
-            jobs = [(cfg, *c, threshold["threshold"]) for c in cells]
-            with mp.get_context("spawn").Pool(workers) as pool:
-                for *_, n in pool.imap_unordered(_run_cell_job, jobs):
+            os.makedirs(os.path.join(cfg.out, "cells"), exist_ok=True)
+            shared = replace(cfg, out=os.path.abspath(cfg.out))  # jobs' cwd may differ
+            runner = make_backend(backend, workers, address)
+            try:
+                jobs = [(shared, *c, threshold["threshold"]) for c in cells]
+                for *_, n in runner.map_unordered(_run_cell_job, jobs):
                     bar.update(n)
+            finally:
+                runner.close()
     results = []
     for scenario, driver, shield in cells:
         episodes = _load_cell(cfg.out, scenario, driver, shield)[:cfg.episodes]
