@@ -66,15 +66,20 @@ def _data_stats(args: argparse.Namespace) -> None:
 
 
 def _train(args: argparse.Namespace) -> None:
+    from vunet_gym.training import distributed
     from vunet_gym.training.recipes import default_weights_dir, train_model
 
     if args.publish and args.weights_dir is not None:
         raise SystemExit("vunet-gym train: give --publish or --weights-dir, not both")
     weights_dir = args.weights_dir or default_weights_dir(args.runs, args.publish)
-    card = train_model(args.name, args.data, runs=args.runs, weights_dir=weights_dir,
-                       width=args.width, epochs=args.epochs, gan_epochs=args.gan_epochs,
-                       batch_size=args.batch_size, max_steps_per_epoch=args.max_steps,
-                       lr=args.lr, bf16=not args.fp32, seed=args.seed, restart=args.restart)
+    with distributed.session():  # torchrun's process group, if started by torchrun
+        card = train_model(args.name, args.data, runs=args.runs, weights_dir=weights_dir,
+                           width=args.width, epochs=args.epochs, gan_epochs=args.gan_epochs,
+                           batch_size=args.batch_size, max_steps_per_epoch=args.max_steps,
+                           lr=args.lr, bf16=not args.fp32, seed=args.seed,
+                           restart=args.restart)
+        if not distributed.is_main():
+            return
     for stage, r in card["training"].items():
         print(f"{stage}: {r['steps']} steps, {r['epochs']} epochs in {r['seconds']:.0f} s, "
               f"best validation {r['best_val']} (epoch {r['best_epoch']})")
@@ -193,7 +198,9 @@ def build_parser() -> argparse.ArgumentParser:
     from vunet_gym.training.recipes import NAMES
 
     train = sub.add_parser("train", help="train a model on the generated data and save its "
-                           "safetensors weights + JSON card (resumable: rerun to continue)")
+                           "safetensors weights + JSON card (resumable: rerun to continue); "
+                           "data-parallel under torchrun --nproc-per-node N $(which vunet-gym) "
+                           "train NAME (--batch-size is the global batch)")
     train.add_argument("name", choices=NAMES, help="snet (ED+S), dnet (U-net+S+M, needs snet), "
                        "gonet, gonet-t (GONet-t's LSTM classifier on the trained gonet), "
                        "floornet (the dense drivable-floor estimator, on real frames and VUNet's "

@@ -46,6 +46,7 @@ from vunet_gym.models.floornet import FloorNetModel
 from vunet_gym.models.gonet import NZ, Discriminator, GONetModel
 from vunet_gym.models.snet import SNet
 from vunet_gym.models.warp import identity_grid
+from vunet_gym.training import distributed
 
 Batch = dict[str, torch.Tensor]
 
@@ -143,6 +144,9 @@ def _epoch_generator(seed: int, stage: str, epoch: int) -> torch.Generator:
 
 
 def _atomic_save(obj: Any, path: Path) -> None:
+    """torch.save ``obj`` to ``path`` atomically; under torchrun rank 0 alone writes."""
+    if not distributed.is_main():
+        return
     with atomic_path(path) as tmp:
         torch.save(obj, tmp)
 
@@ -179,8 +183,14 @@ class _Stage:
 
 
 def _loader(data: Dataset, config: TrainConfig, gen: torch.Generator | None) -> DataLoader:
+    """All of ``data`` in order (``gen`` None) or shuffled by ``gen``; under torchrun, with
+    ``gen``, this rank's share of each global batch (:mod:`vunet_gym.training.distributed`)."""
     sampler = RandomSampler(data, generator=gen) if gen is not None else None
-    return DataLoader(data, batch_size=config.batch_size, sampler=sampler,
+    batch_size = config.batch_size
+    if gen is not None and distributed.world_size() > 1:
+        sampler = distributed.EpochShardSampler(data, gen)
+        batch_size = distributed.local_batch(config.batch_size)
+    return DataLoader(data, batch_size=batch_size, sampler=sampler,
                       num_workers=config.num_workers, drop_last=False)
 
 
@@ -206,7 +216,9 @@ def _run(stage: _Stage, train: Dataset, config: TrainConfig) -> TrainResult:
         best_state = ckpt["best_state"]
         result = TrainResult(ckpt["history"], ckpt["best_epoch"], ckpt["best_val"],
                              ckpt["seconds"], global_step)
-    writer = SummaryWriter(str(out / "tb" / stage.name), purge_step=global_step or None)
+    hooks = distributed.synchronise(stage.modules, stage.optimizers)  # under torchrun
+    writer = (SummaryWriter(str(out / "tb" / stage.name), purge_step=global_step or None)
+              if distributed.is_main() else distributed.NoWriter())
     stale = 0 if result.best_epoch is None else start - result.best_epoch
     try:
         for epoch in range(start, stage.epochs):
@@ -223,7 +235,8 @@ def _run(stage: _Stage, train: Dataset, config: TrainConfig) -> TrainResult:
             total = len(loader) if config.max_steps_per_epoch is None else min(
                 len(loader), config.max_steps_per_epoch)
             bar = tqdm(islice(loader, total), total=total, leave=False,
-                       desc=f"{stage.name} {epoch + 1}/{stage.epochs}", disable=not config.progress)
+                       desc=f"{stage.name} {epoch + 1}/{stage.epochs}",
+                       disable=not (config.progress and distributed.is_main()))
             for batch in bar:
                 logs = stage.step(_to(batch, config.device), gen, global_step)
                 if not logs:  # nothing to learn from in this batch (e.g. no traversable frame)
@@ -238,7 +251,7 @@ def _run(stage: _Stage, train: Dataset, config: TrainConfig) -> TrainResult:
             if stage.validate is not None:
                 for m in stage.modules.values():
                     m.eval()
-                row["val"] = stage.validate()
+                row["val"] = distributed.main_value(stage.validate)
                 writer.add_scalar("val/loss", row["val"], global_step)
                 if result.best_val is None or row["val"] < result.best_val:
                     result.best_val, result.best_epoch = row["val"], epoch + 1
@@ -260,6 +273,8 @@ def _run(stage: _Stage, train: Dataset, config: TrainConfig) -> TrainResult:
             }, ckpt_path)
     finally:
         writer.close()
+        for hook in hooks:
+            hook.remove()
     if best_state is not None:
         for k, m in stage.modules.items():
             m.load_state_dict(best_state[k])

@@ -60,6 +60,7 @@ from vunet_gym.models.pretrained import (
     VUNet,
 )
 from vunet_gym.provenance import WEIGHTS_DIR, git_commit, shipped_weights, weights_digest
+from vunet_gym.training import distributed
 from vunet_gym.training.loops import (
     DNetTrainConfig,
     FloorNetTrainConfig,
@@ -104,6 +105,7 @@ def _card(name: str, data: str, kinds: list[str], results: dict[str, TrainResult
                      for k, r in results.items()},
         "hyper": {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(config).items()
                   if k not in ("progress", "resume", "device", "num_workers", "identity")},
+        "world_size": distributed.world_size(),  # torchrun processes (1: a single one)
         "git_commit": git_commit(),
         "date": time.strftime("%Y-%m-%d"),
     }
@@ -165,6 +167,12 @@ def _cached_futures(out_dir: Path, vunet: VUNet, vunet_file: Path, data: str, sp
     return frames
 
 
+def _save(wrapper: VUNet | GONet | FloorNet, path: Path, card: dict[str, Any]) -> None:
+    """Save the weights and card; under torchrun rank 0 alone (it holds the validated ones)."""
+    if distributed.is_main():
+        wrapper.save_pretrained(path, card)
+
+
 def default_weights_dir(runs: str | Path, publish: bool = False) -> Path:
     """Where ``vunet-gym train`` saves weights: ``RUNS/weights``, or the shipped folder when
     ``publish``."""
@@ -203,7 +211,7 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
     out_dir = Path(runs) / name
     common = dict(out_dir=out_dir, epochs=epochs, batch_size=batch_size, lr=lr, seed=seed,
                   bf16=bf16, max_steps_per_epoch=max_steps_per_epoch, progress=progress,
-                  resume=not restart)
+                  resume=not restart, device=distributed.device())
     identity = {"name": name, "data": str(Path(data).resolve()), "width": width}
     path = weights_file(name, weights_dir)
     if name in SNET_FAMILY:
@@ -215,7 +223,7 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
                                  identity=identity | {"kinds": kinds, "windows": len(train)})
         results = {"snet": train_snet(snet, train, val, config)}
         card = _card(name, data, kinds, results, config, len(train))
-        VUNet(VUNetModel(snet, None)).save_pretrained(path, card)
+        _save(VUNet(VUNetModel(snet, None)), path, card)
     elif name == "floornet":
         vunet_file = weights_file("dnet", weights_dir)
         vunet_file = vunet_file if vunet_file.is_file() else shipped_weights("vunet")
@@ -231,7 +239,7 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
         results = {"floornet": train_floornet(model, train, val, config)}
         card = _card(name, data, kinds, results, config, len(train))
         card["vunet"] = {"file": vunet_file.name, "sha256": weights_digest(vunet_file)}
-        FloorNet(model).save_pretrained(path, card)
+        _save(FloorNet(model), path, card)
     elif name in DNET_FAMILY:
         kinds = ["gs3"]
         snet_file = _base_weights("snet", weights_dir, name)
@@ -242,7 +250,7 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
             "kinds": kinds, "windows": len(train), "snet": weights_digest(snet_file)})
         results = {"dnet": train_dnet(dnet, snet, train, val, config)}
         card = _card(name, data, kinds, results, config, len(train))
-        VUNet(VUNetModel(snet, dnet)).save_pretrained(path, card)
+        _save(VUNet(VUNetModel(snet, dnet)), path, card)
     else:
         kinds = ["gs2", "gs3"]
         length = GONET_T_WINDOW if name == "gonet-t" else 1
@@ -277,5 +285,5 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
         card = _card(name, data, kinds, results, config, train_items)
         if name == "gonet-t":
             card["gonet_base"] = {"file": base_file.name, "sha256": weights_digest(base_file)}
-        GONet(model).save_pretrained(path, card)
+        _save(GONet(model), path, card)
     return {"weights": str(path), **card}
