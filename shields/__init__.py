@@ -1,5 +1,7 @@
 """Safety shields that wrap a Gymnasium environment.
 
+- :class:`FloorShield`: one FloorNet pass maps the floor now and 4 periods ahead; each candidate
+  path is scored on its own footprints by geometry ("floor");
 - :class:`VUNetShield`: VUNet-predicted views scored by FloorNet's floor maps over each path's
   footprint ("vunet", the default), by GONet ("vunet-gonet", the paper's system) or by GONet-t
   ("vunet-t");
@@ -18,7 +20,8 @@ _EXPORTS = {
     "MODES": "base", "PredictionError": "base", "Shield": "base",
     "multipath_twists": "decision", "path_names": "decision", "riskiest_twist": "decision",
     "DepthShield": "depth_shield", "fit_depth_threshold": "depth_shield",
-    "OracleShield": "oracle_shield",
+    "OracleShield": "oracle_shield", "FloorShield": "floor_shield",
+    "FutureFloorEstimator": "floor_shield",
     "FuturePredictor": "vunet_shield", "TraversabilityEstimator": "vunet_shield",
     "VUNetShield": "vunet_shield", "vunet_gonet_shield": "vunet_shield",
     "vunet_t_shield": "vunet_shield", "FloorEstimator": "floor_scores",

@@ -9,13 +9,14 @@ import gymnasium as gym
 
 from vunet_gym.envs.registration import SCENARIOS
 from vunet_gym.shields.depth_shield import DepthShield
+from vunet_gym.shields.floor_shield import FloorShield
 from vunet_gym.shields.oracle_shield import OracleShield
 from vunet_gym.shields.vunet_shield import VUNetShield, vunet_gonet_shield, vunet_t_shield
 
-SHIELDS = {"vunet": VUNetShield, "vunet-gonet": vunet_gonet_shield, "vunet-t": vunet_t_shield,
-           "depth": DepthShield, "oracle": OracleShield}
-"""vunet: VUNet + FloorNet footprints (the default); vunet-gonet: VUNet + GONet (the paper);
-vunet-t: VUNet + GONet-t."""
+SHIELDS = {"floor": FloorShield, "vunet": VUNetShield, "vunet-gonet": vunet_gonet_shield,
+           "vunet-t": vunet_t_shield, "depth": DepthShield, "oracle": OracleShield}
+"""floor: one-shot future floor maps + footprint geometry; vunet: VUNet's predicted frames +
+FloorNet footprints; vunet-gonet: VUNet + GONet (the paper); vunet-t: VUNet + GONet-t."""
 
 
 def make_shield(name: str, env: gym.Env, **kwargs: Any) -> gym.Env:

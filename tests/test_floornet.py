@@ -79,18 +79,37 @@ def test_warping_the_floor_map_follows_the_robot():
     assert warped[pixel(0.5, 0.0)] > 0.5 and warped[pixel(1.0, 0.0)] < 0.5
 
 
-def test_train_floornet_recipe_on_generated_data(tmp_path):
+@pytest.fixture(scope="module")
+def tiny_data(tmp_path_factory) -> str:
     from vunet_gym.datasets.generate import GenConfig, generate
-    from vunet_gym.training.recipes import train_model
 
-    data = str(tmp_path / "data")
-    for kind in ("gs2", "gs3", "ped"):
+    data = str(tmp_path_factory.mktemp("floor") / "data")
+    for kind in ("gs2", "gs3", "gs3-moving", "ped"):
         generate(GenConfig(kind, data, episodes=7, steps=8, buildings=7, seed=2),
                  progress=False, splits=("train", "val"))
-    card = train_model("floornet", data, runs=str(tmp_path / "runs"), width=4, epochs=1,
+    return data
+
+
+def test_train_floornet_recipe_on_generated_data(tiny_data, tmp_path):
+    from vunet_gym.training.recipes import train_model
+
+    card = train_model("floornet", tiny_data, runs=str(tmp_path / "runs"), width=4, epochs=1,
                        batch_size=8, max_steps_per_epoch=2, lr=1e-3, progress=False)
     assert card["weights"].endswith("runs/weights/floornet.safetensors")
     assert card["vunet"]["file"] == "vunet.safetensors"  # the shipped VUNet's predictions
     assert 0.0 <= card["training"]["floornet"]["best_val"] <= 1.0
     p = FloorNet.from_pretrained(card["weights"]).floor(np.zeros((1, 128, 128, 3), np.uint8))
     assert p.shape == (1, 128, 128)
+
+
+def test_train_future_floornet_recipe_on_generated_data(tiny_data, tmp_path):
+    from vunet_gym.training.recipes import train_model
+
+    card = train_model("floornet-future", tiny_data, runs=str(tmp_path / "runs"), width=4,
+                       epochs=1, batch_size=8, max_steps_per_epoch=2, lr=1e-3, progress=False)
+    assert card["weights"].endswith("runs/weights/floornet-future.safetensors")
+    assert card["data"]["kinds"] == ["gs2", "gs3", "gs3-moving", "ped"]
+    assert 0.0 <= card["training"]["floornet"]["best_val"] <= 1.0
+    net = FloorNet.from_pretrained(card["weights"])
+    frame = np.zeros((128, 128, 3), np.uint8)
+    assert net.future(frame, frame, np.zeros(2)).shape == (1, 5, 128, 128)

@@ -112,9 +112,10 @@ def add_shield_commands(sub: argparse._SubParsersAction) -> None:
     ev.add_argument("--drivers", type=_csv(DRIVERS), default=DRIVERS,
                     help="comma-separated (default: careful,reckless,noisy)")
     ev.add_argument("--shields", type=_csv(SHIELD_CHOICES), default=SHIELD_NAMES,
-                    help="comma-separated (default: none,vunet,vunet-gonet,depth,oracle; vunet: "
-                    "VUNet + FloorNet footprints, vunet-gonet: VUNet + GONet as in the paper, "
-                    "vunet-t: VUNet + GONet-t (needs `train gonet-t`))")
+                    help="comma-separated (default: none,floor,vunet,vunet-gonet,depth,oracle; "
+                    "floor: one-shot future floor maps + footprint geometry, vunet: VUNet + "
+                    "FloorNet footprints, vunet-gonet: VUNet + GONet as in the paper, vunet-t: "
+                    "VUNet + GONet-t (needs `train gonet-t`))")
     ev.add_argument("--episodes", type=int, default=20, help="episodes per cell (default: 20)")
     ev.add_argument("--max-steps", type=int, default=150,
                     help="control periods of 1/3 s per episode (default: 150 = 50 s)")

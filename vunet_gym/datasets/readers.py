@@ -10,6 +10,7 @@ authors' code normalises), twists float32 [v m/s, omega rad/s].
   evaluation uses K = 6 (previous, current and four future frames).
 - :class:`FrameDataset`: single frames with their label: ``image`` (3, H, W), ``label`` bool.
 - :class:`FloorFrames`: single frames with their drivable-floor label ``floor`` (H, W) bool.
+- :class:`FutureFloor`: frame pairs with the floor now and the next periods, in the current view.
 - :func:`balanced_frames`: the paper's balanced traversability set (n traversable + n
   untraversable frames just before a collision, fall or person contact) from held-out buildings.
 - :class:`GoStanfordDataset`: the released GO-Stanford folders of 128x128 JPEGs.
@@ -29,6 +30,7 @@ import torch
 from torch.utils.data import Dataset
 
 from vunet_gym.datasets.splits import KINDS, SPLITS
+from vunet_gym.models.footprint import relative_pose, warp_floor_map
 from vunet_gym.models.images import to_float
 
 
@@ -159,6 +161,63 @@ class FloorFrames(Dataset):
 
     def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
         return {"image": to_float(self.images[i]), "floor": torch.from_numpy(self.floor[i])}
+
+
+IGNORE = 255
+"""A :class:`FutureFloor` target pixel that carries no label (the future view does not see
+that floor, or the episode ends first)."""
+
+
+def future_floor_targets(floor: np.ndarray, poses: np.ndarray, t: int, steps: int) -> np.ndarray:
+    """(steps, S, S) uint8 targets of frame ``t`` of an episode with labels ``floor`` (N, S, S)
+    bool and poses (N, 3) [x, y, yaw] (world): target 0 is frame t's label; target k >= 1 is
+    frame t + k's label reprojected into frame t's view (the floor seen now, as it will be k
+    periods later: 1 drivable, 0 not), ``IGNORE`` where frame t + k does not see it or does not
+    exist."""
+    out = np.full((steps, *floor.shape[1:]), IGNORE, np.uint8)
+    out[0] = floor[t]
+    for k in range(1, min(steps, len(floor) - t)):
+        view = relative_pose(poses[t + k], poses[t])  # frame t's pose, seen from frame t + k
+        warped = warp_floor_map(floor[t + k].astype(np.float32), view[None], unseen=-1.0)[0]
+        out[k] = np.where(warped < 0, IGNORE, warped >= 0.5)
+    return out
+
+
+class FutureFloor(Dataset):
+    """Pairs of frames with the floor maps now and ``steps - 1`` periods ahead, in the current
+    view (:func:`future_floor_targets`), for the two-frame FloorNet: items ``{"image": (6, S, S)
+    frames t-1, t in [-1, 1], "twist": (2,) measured t-1 -> t, "floor": (steps, S, S) uint8
+    (1 floor, 0 not, ``IGNORE`` unlabelled)}``."""
+
+    def __init__(self, images: np.ndarray, twists: np.ndarray, floor: np.ndarray) -> None:
+        if not len(images) == len(twists) == len(floor) or images.shape[1] != 2:
+            raise ValueError(f"need images (N, 2, S, S, 3), twists (N, 2), floor (N, K, S, S); "
+                             f"got {images.shape}, {twists.shape}, {floor.shape}")
+        self.images, self.twists, self.floor = images, twists.astype(np.float32), floor
+
+    @classmethod
+    def from_episodes(cls, root: str, kinds: Sequence[str] | str, split: str, steps: int,
+                      stride: int = 1) -> FutureFloor:
+        """Every ``stride``-th frame t >= 1 of the episodes of ``kinds`` in ``split``."""
+        images, twists, floor = [], [], []
+        paths = episode_files(root, kinds, split)
+        if not paths:
+            raise ValueError(f"no episodes of {kinds} in split {split!r} under {root!r}")
+        for path in paths:
+            ep = load_episode(path)
+            for t in range(1, len(ep["images"]), stride):
+                images.append(ep["images"][t - 1:t + 1])
+                twists.append(ep["odom_twist"][t - 1])
+                floor.append(future_floor_targets(ep["floor"], ep["pose"], t, steps))
+        return cls(np.stack(images), np.stack(twists), np.stack(floor))
+
+    def __len__(self) -> int:
+        return len(self.floor)
+
+    def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
+        return {"image": to_float(self.images[i]).flatten(0, 1),
+                "twist": torch.from_numpy(self.twists[i]),
+                "floor": torch.from_numpy(self.floor[i])}
 
 
 def balanced_targets(episodes: Sequence[dict[str, np.ndarray]], per_class: int, before: int = 4,

@@ -41,10 +41,11 @@ from vunet_gym.files import write_json, write_text
 from vunet_gym.provenance import shipped_weights_digest, source_digest
 from vunet_gym.shields.registry import make_shielded_env
 
-SHIELD_NAMES = ("none", "vunet", "vunet-gonet", "depth", "oracle")  # the default grid
+SHIELD_NAMES = ("none", "floor", "vunet", "vunet-gonet", "depth", "oracle")  # the default grid
 SHIELD_CHOICES = (*SHIELD_NAMES, "vunet-t")  # vunet-t: scored by GONet-t (`train gonet-t`)
-SCORER_OF = {"vunet": "floornet", "vunet-gonet": "gonet", "vunet-t": "gonet-t"}
-"""The learned shields' scoring weights (beside ``vunet``)."""
+SCORER_OF = {"floor": ("floornet-future",), "vunet": ("vunet", "floornet"),
+             "vunet-gonet": ("vunet", "gonet"), "vunet-t": ("vunet", "gonet-t")}
+"""The learned shields' shipped weights."""
 
 
 def learned_runtime() -> dict[str, str]:
@@ -91,7 +92,7 @@ class EvalConfig:
         if shield == "depth":
             key["threshold"] = depth_threshold
         if shield in SCORER_OF:
-            key["weights"] = shipped_weights_digest(("vunet", SCORER_OF[shield]))
+            key["weights"] = shipped_weights_digest(SCORER_OF[shield])
             key |= learned_runtime()
         return key
 

@@ -20,6 +20,10 @@ folder (default: the shipped ones). Conventions:
   (:func:`vunet_gym.models.footprint.label_mask`); and the per-step IoU of the future floor
   maps, FloorNet on VUNet's frames against the current map warped
   (:mod:`vunet_gym.evaluation.floor_maps`).
+- Floor geometry: the target frame t's label footprint placed by geometry in frame t - k's view
+  (the rectangle ahead of the pose the k commanded twists reach) and scored on FloorNet's map of
+  frame t - k (one-frame), or on the two-frame FloorNet's map of k periods ahead (future, when
+  ``floornet-future.safetensors`` is there); k = 0 is the real frame itself.
 """
 
 from __future__ import annotations
@@ -40,7 +44,7 @@ from vunet_gym.evaluation.floor_maps import future_map_iou
 from vunet_gym.evaluation.metrics import l1, ssim
 from vunet_gym.media import strip, write_png
 from vunet_gym.models import DepthThresholdClassifier, OpticalFlowExtrapolation, VUNetModel
-from vunet_gym.models.footprint import footprint_scores, label_mask
+from vunet_gym.models.footprint import footprint_scores, label_mask, pose_after_twists
 from vunet_gym.models.images import to_float, to_uint8
 from vunet_gym.models.pretrained import FloorNet, GONet, VUNet
 from vunet_gym.provenance import WEIGHTS_DIR
@@ -117,11 +121,29 @@ class Models:
         self.gonet_t = GONet.from_pretrained(gonet_t) if gonet_t.is_file() else None
         floornet = self.dir / "floornet.safetensors"
         self.floornet = FloorNet.from_pretrained(floornet) if floornet.is_file() else None
+        future = self.dir / "floornet-future.safetensors"
+        self.floornet_future = FloorNet.from_pretrained(future) if future.is_file() else None
 
     def floor_traversability(self, images: np.ndarray) -> np.ndarray:
         """(N,) FloorNet's score of the one-bit label's footprint in uint8 frames (N, S, S, 3)."""
         maps = self.floornet.floor(images)
         return footprint_scores(maps[:, None], np.broadcast_to(label_mask(), maps.shape))[:, 0]
+
+    def geometric_scores(self, targets: Targets, k: int) -> dict[str, np.ndarray]:
+        """(N,) scores of the label's footprint at frame t seen from frame t - k, by geometry:
+        the rectangle ahead of the pose the k commanded twists reach, placed in frame t - k's
+        view, on the one-frame FloorNet's map of frame t - k (``"one-frame"``) and on the
+        two-frame FloorNet's map of k periods ahead (``"future"``); each if its weights are
+        there. ``targets`` are :func:`_targets` of ``k``."""
+        masks = np.stack([label_mask(pose=tuple(pose_after_twists(tw))) for tw in targets.twists])
+        now = targets.images[:, 1]  # frame t - k (images hold t-k-1 .. t)
+        maps = {}
+        if self.floornet is not None:
+            maps["one-frame"] = self.floornet.floor(now)
+        if self.floornet_future is not None:
+            maps["future"] = self.floornet_future.future(targets.images[:, 0], now,
+                                                          targets.prev_twist)[:, k]
+        return {name: footprint_scores(m[:, None], masks)[:, 0] for name, m in maps.items()}
 
     def _file(self, name: str) -> VUNet:
         if name not in self._cache:
@@ -167,15 +189,16 @@ def evaluate(root: str, out: str, weights_dir: Path = WEIGHTS_DIR, per_class: in
     synth = {kind: all_windows(_episodes(root, [kind], "test")) for kind in SYNTHESIS_SETS}
     trav_eps = {"gs2+gs3": _episodes(root, ["gs2", "gs3"], "test"),
                 "ped": _episodes(root, ["ped"], "test")}
-    trav = {}
+    trav, geometry = {}, {}  # geometry: the same targets with k = 0 (the real frame) too
     for name, eps in trav_eps.items():
         n = min(per_class, *_class_counts(eps))
         if n > 0:
             picks, _ = balanced_targets(eps, n, min_t=5, seed=seed)
             trav[name] = {k: _targets(eps, picks, k) for k in (1, 2, 3, 4)}
+            geometry[name] = {0: _targets(eps, picks, 0), **trav[name]}
     results: dict = {"table1": {}, "table2": {}, "future": {}, "gonet_real": {},
                      "gonet_t_real": {}, "floornet_real": {}, "floornet_future": {},
-                     "floor_map_iou": {}, "counts": {
+                     "floor_map_iou": {}, "floor_geometry": {}, "counts": {
         "synthesis_frames": {k: len(v.labels) for k, v in synth.items()},
         "traversability_targets": {k: len(trav[k][1].labels) if k in trav else 0
                                    for k in trav_eps}}}
@@ -220,6 +243,11 @@ def evaluate(root: str, out: str, weights_dir: Path = WEIGHTS_DIR, per_class: in
             results["floornet_future"][name] = {
                 k: _accuracy(models.floor_traversability(predict(vunet, t)[:, -1]), t.labels)
                 for k, t in by_k.items()}
+    for name, by_k in geometry.items():
+        for k, t in by_k.items():
+            for way, p in models.geometric_scores(t, k).items():
+                results["floor_geometry"].setdefault(way, {}).setdefault(name, {})[k] = \
+                    _accuracy(p, t.labels)
     if models.floornet is not None:
         for name, kinds in (("gs2", ("gs2",)), ("people", ("gs3-moving", "ped"))):
             results["floor_map_iou"][name] = future_map_iou(root, vunet, models.floornet, kinds,
@@ -319,6 +347,14 @@ def format_tables(results: dict) -> str:
             for way in ("vunet", "warp"):
                 lines.append(f"| {name} | {r['frames']} | {way} | {r['real']:.3f} | "
                              + " | ".join(f"{x:.3f}" for x in r[way]) + " |")
+    if results.get("floor_geometry"):
+        lines += ["", "### Floor maps of the frame k steps before, the label's footprint placed "
+                  "by geometry (same picks)", "",
+                  "| map | set | k=0 | k=1 | k=2 | k=3 | k=4 |", "|---|---|---|---|---|---|---|"]
+        for way, by_name in results["floor_geometry"].items():
+            for name, by_k in by_name.items():
+                lines.append(f"| {way} | {name} | "
+                             + " | ".join(f"{by_k[k]:.3f}" for k in sorted(by_k)) + " |")
     lines += ["", "Counts: " + json.dumps(results["counts"])]
     kin = results["table2"].get("(a) Kinect", {})
     if "threshold_m" in kin:

@@ -1,10 +1,17 @@
 """FloorNet: a small U-net that maps a front-lens frame to its drivable-floor probabilities.
 
-(B, 3, S, S) in [-1, 1] -> (B, S, S) logits. Four stride-2 levels (``width`` x 1, 2, 4, 8
-channels, 3x3 convolutions, BatchNorm, ReLU), a decoder with skip connections that stops at
-half resolution, and a bilinear upsampling of the logits to S: the floor's edges need no finer
-detail than the footprint masks resolve, and the last full-resolution layers are the costly
-ones on a CPU.
+(B, 3, S, S) in [-1, 1] -> (B, S, S) logits. The future variant (``frames=2``, ``steps=H+1``)
+takes the previous and the current frame, (B, 6, S, S), and the measured twist between them,
+(B, 2) [v m/s, omega rad/s] (two constant channels, scaled by the robot's limits, so that the
+net can tell its own motion from the people's), and returns (B, H + 1, S, S) logits: map k is
+the floor that will be drivable k control periods from now, in the *current* view's pixels.
+The robot's own next motion is not an input: it is geometry, applied to the maps afterwards
+(:mod:`vunet_gym.models.footprint`), so one pass serves every candidate path.
+
+Four stride-2 levels (``width`` x 1, 2, 4, 8 channels, 3x3 convolutions, BatchNorm, ReLU), a
+decoder with skip connections that stops at half resolution, and a bilinear upsampling of the
+logits to S: the floor's edges need no finer detail than the footprint masks resolve, and the
+last full-resolution layers are the costly ones on a CPU.
 """
 
 from __future__ import annotations
@@ -12,6 +19,8 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 from torch import nn
+
+from vunet_gym.envs.constants import V_MAX, W_MAX
 
 
 def _block(in_ch: int, out_ch: int, stride: int) -> nn.Sequential:
@@ -25,21 +34,38 @@ class FloorNetModel(nn.Module):
     Args:
         width: channels of the first level.
         image_size: S, a multiple of 16.
+        frames: input frames, 1 (the current one) or 2 (previous and current, with the twist).
+        steps: output maps, 1 (now) or H + 1 (now and 1 .. H periods ahead).
     """
 
-    def __init__(self, width: int = 16, image_size: int = 128) -> None:
+    def __init__(self, width: int = 16, image_size: int = 128, frames: int = 1,
+                 steps: int = 1) -> None:
         super().__init__()
         if image_size % 16:
             raise ValueError(f"image_size must be a multiple of 16, got {image_size}")
+        if frames not in (1, 2) or steps < 1:
+            raise ValueError(f"need frames 1 or 2 and steps >= 1, got {frames}, {steps}")
         self.config = {"width": width, "image_size": image_size}
+        if (frames, steps) != (1, 1):
+            self.config |= {"frames": frames, "steps": steps}
+        self.frames, self.steps = frames, steps
         chs = [width, 2 * width, 4 * width, 8 * width]
-        self.down = nn.ModuleList([_block(3, chs[0], 2)] + [
+        in_ch = 3 * frames + (2 if frames > 1 else 0)
+        self.down = nn.ModuleList([_block(in_ch, chs[0], 2)] + [
             nn.Sequential(_block(chs[i - 1], chs[i], 2), _block(chs[i], chs[i], 1))
             for i in range(1, 4)])
         self.up = nn.ModuleList(_block(chs[i + 1] + chs[i], chs[i], 1) for i in range(3))
-        self.head = nn.Conv2d(chs[0], 1, 1)
+        self.head = nn.Conv2d(chs[0], steps, 1)
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
+    def forward(self, x: torch.Tensor, twist: torch.Tensor | None = None) -> torch.Tensor:
+        """Logits (B, S, S) for ``steps`` 1, else (B, steps, S, S), of frames ``x``
+        (B, 3 * frames, S, S) and, for two frames, the measured ``twist`` (B, 2)."""
+        if self.frames > 1:
+            if twist is None:
+                raise ValueError("a two-frame FloorNet needs the measured twist (B, 2)")
+            scale = twist.new_tensor([V_MAX, W_MAX])
+            planes = (twist / scale)[:, :, None, None].expand(-1, -1, *x.shape[-2:])
+            x = torch.cat((x, planes.to(x.dtype)), dim=1)
         skips = []
         h = x
         for layer in self.down:
@@ -49,5 +75,6 @@ class FloorNetModel(nn.Module):
             h = F.interpolate(h, size=skips[i].shape[-2:], mode="bilinear", align_corners=False)
             h = self.up[i](torch.cat((h, skips[i]), dim=1))
         logits = self.head(h)
-        return F.interpolate(logits, size=x.shape[-2:], mode="bilinear",
-                             align_corners=False)[:, 0].float()
+        logits = F.interpolate(logits, size=x.shape[-2:], mode="bilinear",
+                               align_corners=False).float()
+        return logits[:, 0] if self.steps == 1 else logits

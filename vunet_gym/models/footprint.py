@@ -18,9 +18,11 @@ the centre of the robot's disc, looking along +x; the floor is the plane z = 0. 
   the balanced test picks when any non-floor pixel counts and on 0.895 when 1 % may be
   non-floor; FloorNet's maps reach 0.815 / 0.880 (val / test picks) with the minimum against
   0.782 / 0.735 with the 5 % quantile first tried.
+- :func:`path_masks`: the footprints of the next periods along a held twist, all placed in the
+  current view (a static floor: the view after k periods would see the same floor elsewhere).
 - :func:`label_mask`: the pixels of the one-bit label's footprint (the robot's width, from its
-  centre to ``LABEL_LOOKAHEAD`` beyond its front edge, straight ahead), so a floor map can be
-  scored on the same question GONet answers.
+  centre to ``LABEL_LOOKAHEAD`` beyond its front edge, straight ahead, from the robot or from a
+  pose ahead), so a floor map can be scored on the same question GONet answers.
 - :func:`warp_floor_map`: the map seen from the poses a twist sequence reaches, by reprojecting
   the floor (a static, flat world): the geometric counterpart of VUNet's SNet warp.
 """
@@ -72,24 +74,40 @@ def arc_poses(twist: np.ndarray, lengths: np.ndarray) -> np.ndarray:
 
 
 def swept_masks(twists: np.ndarray, dt: float = CONTROL_PERIOD, size: int = IMAGE_SIZE,
-                fov_deg: float = LENS_FOV_DEG) -> np.ndarray:
+                fov_deg: float = LENS_FOV_DEG, lookahead: float = LOOKAHEAD) -> np.ndarray:
     """(N, S, S) bool: the pixels of the floor each twist of ``twists`` (N, 2) sweeps in one
     period of ``dt`` s (module docstring); twists are rounded to 1 mm/s and 1 mrad/s."""
     rounded = np.round(np.asarray(twists, np.float64).reshape(-1, 2), 3)
-    return np.stack([_swept_mask(float(v), float(w), dt, size, fov_deg) for v, w in rounded])
+    return np.stack([_swept_mask(float(v), float(w), dt, 0, size, fov_deg, lookahead)
+                     for v, w in rounded])
 
 
-@functools.lru_cache(maxsize=512)
-def _swept_mask(v: float, w: float, dt: float, size: int, fov_deg: float) -> np.ndarray:
+def path_masks(twists: np.ndarray, steps: int, dt: float = CONTROL_PERIOD,
+               size: int = IMAGE_SIZE, fov_deg: float = LENS_FOV_DEG,
+               lookahead: float = LOOKAHEAD) -> np.ndarray:
+    """(N, steps, S, S) bool, in the *current* view: for each twist of ``twists`` (N, 2) held
+    from now, the floor the disc sweeps in period k + 1 (arc length k v dt .. (k + 1) v dt +
+    ``lookahead``), k = 0 .. steps - 1, outside the disc it covers now. Row k = 0 is
+    :func:`swept_masks`; the others are the footprints the views after k periods would be asked
+    about, placed where the current view sees that floor."""
+    rounded = np.round(np.asarray(twists, np.float64).reshape(-1, 2), 3)
+    return np.stack([np.stack([_swept_mask(float(v), float(w), dt, k, size, fov_deg, lookahead)
+                               for k in range(steps)]) for v, w in rounded])
+
+
+@functools.lru_cache(maxsize=2048)
+def _swept_mask(v: float, w: float, dt: float, start: int, size: int, fov_deg: float,
+                lookahead: float) -> np.ndarray:
+    """The floor swept from arc length ``start`` v dt to (``start`` + 1) v dt + lookahead."""
     points, down = floor_points(size, fov_deg)
     mask = np.zeros((size, size), bool)
     if v <= 1e-3:
         return mask
     p = points[down]  # (M, 2)
     reach = ROBOT_RADIUS + FOOTPRINT_MARGIN
-    length = v * dt + LOOKAHEAD
+    first, last = start * v * dt, (start + 1) * v * dt + lookahead
     centres = arc_poses(np.array([v, w]),
-                        np.linspace(0.0, length, int(np.ceil(length / _ARC_STEP)) + 1))
+                        np.linspace(first, last, int(np.ceil((last - first) / _ARC_STEP)) + 1))
     near = np.zeros(len(p), bool)
     for cx, cy, _ in centres:
         near |= (p[:, 0] - cx) ** 2 + (p[:, 1] - cy) ** 2 <= reach**2
@@ -98,15 +116,37 @@ def _swept_mask(v: float, w: float, dt: float, size: int, fov_deg: float) -> np.
     return mask
 
 
-@functools.lru_cache(maxsize=4)
-def label_mask(size: int = IMAGE_SIZE, fov_deg: float = LENS_FOV_DEG) -> np.ndarray:
-    """(S, S) bool: floor of the one-bit label's rectangle ahead, outside the disc the robot
-    covers now (module docstring)."""
+def label_mask(size: int = IMAGE_SIZE, fov_deg: float = LENS_FOV_DEG,
+               pose: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> np.ndarray:
+    """(S, S) bool: floor of the one-bit label's rectangle ahead of ``pose`` [x, y, yaw] (robot
+    frame now; default: the robot itself), outside the disc the robot covers now (module
+    docstring)."""
+    return _label_mask(size, fov_deg, tuple(round(float(c), 4) for c in pose))
+
+
+@functools.lru_cache(maxsize=256)
+def _label_mask(size: int, fov_deg: float, pose: tuple[float, float, float]) -> np.ndarray:
     points, down = floor_points(size, fov_deg)
-    x, y = points[..., 0], points[..., 1]
+    x, y = to_frame(points, np.array(pose))
     inside = (x >= 0) & (x <= ROBOT_RADIUS + LABEL_LOOKAHEAD)
     inside &= np.abs(y) <= ROBOT_RADIUS + _LABEL_MARGIN
-    return down & inside & (np.hypot(x, y) > ROBOT_RADIUS)
+    mask = down & inside & (np.hypot(points[..., 0], points[..., 1]) > ROBOT_RADIUS)
+    mask.flags.writeable = False
+    return mask
+
+
+def to_frame(points: np.ndarray, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(x, y) of ``points`` (..., 2) in the frame of ``pose`` [x, y, yaw] (all in one frame)."""
+    c, s = np.cos(pose[2]), np.sin(pose[2])
+    dx, dy = points[..., 0] - pose[0], points[..., 1] - pose[1]
+    return c * dx + s * dy, -s * dx + c * dy
+
+
+def relative_pose(origin: np.ndarray, pose: np.ndarray) -> np.ndarray:
+    """(3,) ``pose`` [x, y, yaw] (world) in the robot frame of ``origin`` [x, y, yaw] (world)."""
+    x, y = to_frame(np.asarray(pose[:2], np.float64), np.asarray(origin, np.float64))
+    yaw = float(np.arctan2(np.sin(pose[2] - origin[2]), np.cos(pose[2] - origin[2])))
+    return np.array([float(x), float(y), yaw])
 
 
 def footprint_scores(maps: np.ndarray, masks: np.ndarray, quantile: float = QUANTILE) -> np.ndarray:
@@ -128,6 +168,16 @@ def pose_after(twist: np.ndarray, periods: int, dt: float = CONTROL_PERIOD) -> n
     if abs(w) < 1e-9:
         return np.array([v * t, 0.0, 0.0])
     return np.array([v / w * np.sin(w * t), v / w * (1 - np.cos(w * t)), w * t])
+
+
+def pose_after_twists(twists: np.ndarray, dt: float = CONTROL_PERIOD) -> np.ndarray:
+    """(3,) [x, y, yaw] after driving ``twists`` (K, 2) [v, omega], one period of ``dt`` each."""
+    pose = np.zeros(3)
+    for twist in np.asarray(twists, np.float64).reshape(-1, 2):
+        dx, dy, dyaw = pose_after(twist, 1, dt)
+        c, s = np.cos(pose[2]), np.sin(pose[2])
+        pose = pose + [c * dx - s * dy, s * dx + c * dy, dyaw]
+    return pose
 
 
 def warp_floor_map(floor: np.ndarray, poses: np.ndarray, size: int = IMAGE_SIZE,

@@ -50,6 +50,7 @@ TRAIN_COMMANDS = {
     "gonet": "vunet-gym train gonet",
     "gonet-t": "vunet-gym train gonet-t",
     "floornet": "vunet-gym train floornet",
+    "floornet-future": "vunet-gym train floornet-future",
 }
 FLOORNET_WIDTH = 16
 """FloorNet's default width."""
@@ -109,7 +110,7 @@ def _images(value: Any, name: str, size: int, *, batch: bool) -> _Images:
     if not isinstance(value, np.ndarray | torch.Tensor):
         raise ValueError(f"{name} must be {expected}; got {type(value).__name__}")
     is_numpy = isinstance(value, np.ndarray)
-    t = torch.from_numpy(value) if is_numpy else value.detach().cpu()
+    t = torch.from_numpy(np.ascontiguousarray(value)) if is_numpy else value.detach().cpu()
     shape = tuple(t.shape)
     if t.numel() == 0:
         raise ValueError(f"{name} is empty (shape {shape}); expected {expected}")
@@ -449,8 +450,19 @@ class FloorNet(_Pretrained[FloorNetModel]):
             return torch.cat([torch.sigmoid(r.fast(r.put(chunk)))
                               for chunk in images.split(GONET_BATCH)])
 
+    @property
+    def steps(self) -> int:
+        """Maps per frame: 1 (now), or H + 1 for the future variant (now and H periods on)."""
+        return self.model.steps
+
+    def _needs(self, frames: int, call: str) -> None:
+        if self.model.frames != frames:
+            other = "future(prev, cur, twist)" if frames == 1 else "floor(images)"
+            raise ValueError(f"FloorNet.{call} needs a {frames}-frame FloorNet; this one takes "
+                             f"{self.model.frames} frames: call {other}")
+
     def floor(self, images: ArrayLike) -> np.ndarray:
-        """Drivable-floor probability of every pixel.
+        """Drivable-floor probability of every pixel (a one-frame FloorNet).
 
         Args:
             images: uint8 (N, H, W, 3) or (H, W, 3), or float (N, 3, H, W) in [-1, 1] (numpy or
@@ -459,8 +471,35 @@ class FloorNet(_Pretrained[FloorNetModel]):
         Returns:
             (N, H, W) float32 numpy array in [0, 1].
         """
+        self._needs(1, "floor")
         x = _images(images, "images", self.image_size, batch=True)
         return self.probabilities(x.tensor).cpu().numpy()
+
+    def future(self, prev: ArrayLike, cur: ArrayLike, twist: ArrayLike) -> np.ndarray:
+        """The floor now and ``steps - 1`` control periods ahead, in the current view (a
+        two-frame FloorNet: ``vunet-gym train floornet-future``).
+
+        Args:
+            prev, cur: frames t-1 and t, each uint8 (N, H, W, 3) or (H, W, 3), or float
+                (N, 3, H, W) in [-1, 1]; H = W = ``image_size``.
+            twist: the measured twist t-1 -> t, (N, 2) or (2,) [v m/s, omega rad/s].
+
+        Returns:
+            (N, steps, H, W) float32 numpy array in [0, 1]: map k is the probability that the
+            floor a pixel sees is drivable k periods from now.
+        """
+        self._needs(2, "future")
+        a = _images(prev, "prev", self.image_size, batch=True).tensor
+        b = _images(cur, "cur", self.image_size, batch=True).tensor
+        tw = _twists(twist, "twist", "(N, 2) or (2,)", 1 if np.ndim(twist) == 1 else 2)
+        tw = tw.reshape(-1, 2)
+        if not len(a) == len(b) == len(tw):
+            raise ValueError(f"prev, cur and twist hold {len(a)}, {len(b)} and {len(tw)} items; "
+                             "they must match")
+        r = self._runner
+        with r.running():
+            logits = r.fast(r.put(torch.cat((a, b), dim=1)), tw.to(r.device))
+        return torch.sigmoid(logits.float()).cpu().numpy()
 
 
 def decision_latency(

@@ -43,6 +43,7 @@ from vunet_gym.envs.lens import fisheye_directions
 from vunet_gym.files import atomic_path
 from vunet_gym.models.dnet import DNet
 from vunet_gym.models.floornet import FloorNetModel
+from vunet_gym.models.footprint import floor_points
 from vunet_gym.models.gonet import NZ, Discriminator, GONetModel
 from vunet_gym.models.snet import SNet
 from vunet_gym.models.warp import identity_grid
@@ -465,38 +466,70 @@ def train_dnet(
 
 @dataclass
 class FloorNetTrainConfig(TrainConfig):
-    """FloorNet on frames ``{"image": (3, S, S) in [-1, 1], "floor": (S, S) bool}``; horizontal
-    flips mirror image and label together."""
+    """FloorNet on frames ``{"image": (3, S, S) in [-1, 1], "floor": (S, S) bool}`` or, for the
+    two-frame future variant, :class:`~vunet_gym.datasets.readers.FutureFloor` items; horizontal
+    flips mirror images and labels together (and negate the twist's omega). ``near_weight``:
+    extra loss weight of the pixels whose floor lies within ``NEAR_RANGE`` of the robot, where
+    the footprints are (0: every lens pixel alike)."""
 
     flip: bool = True
+    near_weight: float = 0.0
 
 
-def floor_iou(probabilities: torch.Tensor, floor: torch.Tensor, lens: torch.Tensor,
+NEAR_RANGE = 1.5  # metres: FloorNetTrainConfig.near_weight's region
+
+
+def floor_iou(probabilities: torch.Tensor, floor: torch.Tensor, valid: torch.Tensor,
               threshold: float = 0.5) -> tuple[float, float]:
     """(intersection, union) pixel counts of ``probabilities`` > ``threshold`` and the label
-    ``floor`` (both (N, S, S)) over the ``lens`` (S, S) pixels."""
-    pred, true = (probabilities > threshold) & lens, floor.bool() & lens
+    ``floor`` (both (N, ..., S, S)) over the ``valid`` pixels (broadcast against them)."""
+    pred, true = (probabilities > threshold) & valid, (floor == 1) & valid
     return float((pred & true).sum()), float((pred | true).sum())
+
+
+def _floor_batch(batch: Batch, lens: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Labels (N, K, S, S) float and their valid pixels (N, K, S, S) bool (inside the lens and
+    not ``IGNORE``) of a FloorFrames or FutureFloor batch."""
+    from vunet_gym.datasets.readers import IGNORE
+
+    floor = batch["floor"]
+    floor = floor[:, None] if floor.ndim == 3 else floor
+    floor = floor.to(torch.uint8)
+    return floor.float(), lens & (floor != IGNORE)
 
 
 def train_floornet(model: FloorNetModel, train: Dataset, val: Dataset,
                    config: FloorNetTrainConfig) -> TrainResult:
-    """Train FloorNet with per-pixel binary cross-entropy over the lens circle (pixels outside
-    it are black in every frame and carry no label). Validation: 1 - IoU of the floor
-    (probability > 0.5) over the val frames, so lower is better."""
+    """Train FloorNet with per-pixel binary cross-entropy over the labelled pixels of the lens
+    circle (pixels outside it are black in every frame and carry no label), every map of the
+    future variant alike. Validation: 1 - IoU of the floor (probability > 0.5) over the val
+    frames and maps, so lower is better."""
     model.to(config.device)
     size = model.config["image_size"]
     lens = torch.from_numpy(fisheye_directions(size)[1]).to(config.device)
+    points, down = floor_points(size)
+    near = torch.from_numpy(down & (np.hypot(points[..., 0], points[..., 1]) < NEAR_RANGE))
+    weight = (1.0 + config.near_weight * near.float()).to(config.device)
     opt = torch.optim.Adam(model.parameters(), lr=config.lr)
 
+    def logits_of(batch: Batch) -> torch.Tensor:
+        out = model(batch["image"], batch.get("twist"))
+        return out[:, None] if out.ndim == 3 else out
+
     def step(batch: Batch, gen: torch.Generator, _: int) -> dict[str, float]:
-        images, floor = batch["image"], batch["floor"].float()
+        batch = dict(batch)
         if config.flip:
-            mask = (torch.rand(len(images), generator=gen) < 0.5).to(images.device)
-            images, floor = _flip(images, mask), _flip(floor, mask)
+            mask = (torch.rand(len(batch["image"]), generator=gen) < 0.5).to(config.device)
+            batch["image"], batch["floor"] = (_flip(batch[k], mask) for k in ("image", "floor"))
+            if "twist" in batch:
+                sign = torch.where(mask, -1.0, 1.0)
+                batch["twist"] = batch["twist"] * torch.stack([torch.ones_like(sign), sign], 1)
+        floor, valid = _floor_batch(batch, lens)
         with _autocast(config):
-            logits = model(images)
-        loss = F.binary_cross_entropy_with_logits(logits[:, lens], floor[:, lens])
+            logits = logits_of(batch)
+        per_pixel = F.binary_cross_entropy_with_logits(logits.float(), floor, reduction="none")
+        w = weight * valid
+        loss = (per_pixel * w).sum() / w.sum().clamp_min(1.0)
         opt.zero_grad()
         loss.backward()
         opt.step()
@@ -507,8 +540,8 @@ def train_floornet(model: FloorNetModel, train: Dataset, val: Dataset,
         with torch.no_grad(), _autocast(config):
             for batch in _loader(val, config, None):
                 batch = _to(batch, config.device)
-                i, u = floor_iou(torch.sigmoid(model(batch["image"]).float()), batch["floor"],
-                                 lens)
+                floor, valid = _floor_batch(batch, lens)
+                i, u = floor_iou(torch.sigmoid(logits_of(batch).float()), floor, valid)
                 inter, union = inter + i, union + u
         return 1.0 - inter / max(union, 1.0)
 

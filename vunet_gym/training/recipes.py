@@ -21,6 +21,11 @@ replace them). DNet and GONet-t read the SNet and GONet they build on from the s
   executed commands from every ``FUTURE_STRIDE``-th frame of ``gs2`` and ``ped``, each with the
   simulator's true label of that future frame, so it learns to read VUNet's blur (the VUNet is
   the one in the weights folder, else the shipped one; the card records its digest).
+- ``floornet-future``: the two-frame FloorNet (frames t-1, t and the measured twist between
+  them) that maps the floor now and ``FUTURE_STEPS`` periods ahead in the current view, on every
+  ``FUTURE_FLOOR_KINDS`` stride-th frame of all four sets, against the simulator's future
+  labels reprojected into the current view (:class:`~vunet_gym.datasets.readers.FutureFloor`),
+  with the floor near the robot weighted up (``FUTURE_FLOOR_NEAR_WEIGHT``).
 - ``gonet-t``: GONet-t, the LSTM classifier alone on the trained ``gonet``'s generator, inverse
   generator and discriminator (the authors' GONet-t shares them), on windows of
   ``GONET_T_WINDOW`` consecutive frames (every ``LABELLED_STRIDE``-th start, balanced on the
@@ -41,7 +46,13 @@ import torch
 from torch.utils.data import ConcatDataset, Subset
 from tqdm.auto import tqdm
 
-from vunet_gym.datasets.readers import FloorFrames, WindowDataset, episode_files, load_episode
+from vunet_gym.datasets.readers import (
+    FloorFrames,
+    FutureFloor,
+    WindowDataset,
+    episode_files,
+    load_episode,
+)
 from vunet_gym.files import atomic_path
 from vunet_gym.models import (
     SNET_VARIANTS,
@@ -78,8 +89,10 @@ SNET_FAMILY = {"snet": "ed+s", "ed": "ed", "ed+gan": "ed+gan", "unet": "unet",
                "unet+gan": "unet+gan", "unet+s": "unet+s"}
 DNET_FAMILY = {"dnet": "unet+s+m", "dnet-ed+s+m": "ed+s+m", "dnet-unet+s": "unet+s",
                "dnet-ed+s": "ed+s"}
-NAMES = (*SNET_FAMILY, *DNET_FAMILY, "gonet", "gonet-t", "floornet")
+NAMES = (*SNET_FAMILY, *DNET_FAMILY, "gonet", "gonet-t", "floornet", "floornet-future")
 FLOOR_KINDS = {"gs2": 1, "gs3": 4, "ped": 2}  # FloorNet's real frames: kind -> frame stride
+FUTURE_FLOOR_KINDS = {"gs2": 1, "gs3": 2, "gs3-moving": 1, "ped": 1}  # floornet-future's
+FUTURE_FLOOR_NEAR_WEIGHT = 3.0  # floornet-future: extra weight of the floor within 1.5 m
 FUTURE_KINDS, FUTURE_STRIDE, FUTURE_STEPS = ("gs2", "ped"), 6, 4  # its VUNet-predicted frames
 LABELLED_STRIDE = 2
 GONET_T_WINDOW = 6  # frames t-5 .. t: what evaluate's 4-steps-ahead targets hold
@@ -206,7 +219,8 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
     if gan_epochs is not None and name != "gonet":
         raise ValueError(f"gan_epochs applies to gonet only (its GAN stage), not to {name!r}")
     if width is None:
-        width = {"gonet": GONET_WIDTH, "floornet": FLOORNET_WIDTH}.get(name, DEFAULT_WIDTH)
+        width = {"gonet": GONET_WIDTH, "floornet": FLOORNET_WIDTH,
+                 "floornet-future": FLOORNET_WIDTH}.get(name, DEFAULT_WIDTH)
     torch.manual_seed(seed)
     out_dir = Path(runs) / name
     common = dict(out_dir=out_dir, epochs=epochs, batch_size=batch_size, lr=lr, seed=seed,
@@ -239,6 +253,17 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
         results = {"floornet": train_floornet(model, train, val, config)}
         card = _card(name, data, kinds, results, config, len(train))
         card["vunet"] = {"file": vunet_file.name, "sha256": weights_digest(vunet_file)}
+        _save(FloorNet(model), path, card)
+    elif name == "floornet-future":
+        kinds = sorted(FUTURE_FLOOR_KINDS)
+        train, val = (ConcatDataset([FutureFloor.from_episodes(data, k, s, FUTURE_STEPS + 1, stride)
+                                     for k, stride in FUTURE_FLOOR_KINDS.items()])
+                      for s in ("train", "val"))
+        model = FloorNetModel(width, 128, frames=2, steps=FUTURE_STEPS + 1)
+        config = FloorNetTrainConfig(**common, near_weight=FUTURE_FLOOR_NEAR_WEIGHT,
+                                     identity=identity | {"kinds": kinds, "frames": len(train)})
+        results = {"floornet": train_floornet(model, train, val, config)}
+        card = _card(name, data, kinds, results, config, len(train))
         _save(FloorNet(model), path, card)
     elif name in DNET_FAMILY:
         kinds = ["gs3"]

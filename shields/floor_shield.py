@@ -1,0 +1,97 @@
+"""``FloorShield``: the camera-only shield on one-shot future floor maps and the robot's geometry.
+
+One FloorNet pass per decision (the two-frame variant, ``vunet-gym train floornet-future``) maps
+the floor that is drivable now and 1 .. H control periods from now, all in the current view's
+pixels: the people's motion is learned, the robot's own motion is not an input. Each candidate
+row (a twist held for H periods) is then pure geometry
+(:func:`vunet_gym.models.footprint.path_masks`): p(t + k) is the lowest floor probability over
+the floor the disc sweeps in period k + 1, placed where the current view sees it, on the maps of
+k and k + 1 periods ahead (the period's start and end). So every row of every mode costs the same
+single net call, obstacles beside a path do not count, and the look-ahead is the distance the
+robot drives plus ``lookahead``, not a learned guess at the one-bit label's 0.6 m edge.
+
+The env must give ``image`` and ``prev_image`` uint8 (S, S, 3) (the fisheye view at the net's
+``image_size``) and ``twist`` (2,) float, as for :class:`~vunet_gym.shields.VUNetShield`.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Protocol
+
+import gymnasium as gym
+import numpy as np
+
+from vunet_gym.models.footprint import LOOKAHEAD, path_masks
+from vunet_gym.shields.base import Entry, PredictionError, Shield
+from vunet_gym.shields.vunet_shield import _pretrained
+
+WEIGHTS = "floornet-future"  # the shipped weights' file stem
+
+
+class FutureFloorEstimator(Protocol):
+    """What the shield needs of a two-frame ``vunet_gym.FloorNet``."""
+
+    image_size: int  # side S of the square frames it takes, px
+    steps: int  # maps per call: now and steps - 1 periods ahead
+
+    def future(self, prev: np.ndarray, cur: np.ndarray, twist: np.ndarray) -> np.ndarray:
+        """uint8 (S, S, 3) frames t-1, t and the measured twist (2,) -> (1, steps, S, S)
+        floor probabilities in [0, 1], in the current view."""
+
+
+def path_probabilities(maps: np.ndarray, twists: np.ndarray,
+                       lookahead: float = LOOKAHEAD) -> np.ndarray:
+    """(R, H + 1) float32 traversable probabilities of rows ``twists`` (R, 2) held for H
+    periods, from future floor ``maps`` (K, S, S), K >= H + 1 (module docstring); ``H`` is
+    ``K - 1``."""
+    horizon = len(maps) - 1
+    masks = path_masks(twists, horizon + 1, lookahead=lookahead)  # (R, H + 1, S, S)
+    ends = np.minimum(maps, np.concatenate([maps[1:], maps[-1:]]))  # period start and end
+    out = np.ones(masks.shape[:2], np.float32)
+    for r, k in zip(*np.nonzero(masks.any(axis=(2, 3))), strict=True):
+        out[r, k] = ends[k][masks[r, k]].min()
+    return out
+
+
+class FloorShield(Shield):
+    """The shield of the module docstring.
+
+    Args:
+        env, mode, and the keyword arguments of :class:`~vunet_gym.shields.base.Shield`.
+        floornet: a :class:`FutureFloorEstimator`; None loads the shipped
+            ``floornet-future`` weights.
+        lookahead: metres of floor beyond each period's travel that must be free.
+    """
+
+    def __init__(self, env: gym.Env, mode: str = "multipath",
+                 floornet: FutureFloorEstimator | None = None, lookahead: float = LOOKAHEAD,
+                 **shield_kwargs: Any) -> None:
+        gym.utils.RecordConstructorArgs.__init__(self, mode=mode, floornet=floornet,
+                                                 lookahead=lookahead, **shield_kwargs,
+                                                 _disable_deepcopy=True)
+        super().__init__(env, mode, **shield_kwargs)
+        if not lookahead >= 0.0:
+            raise ValueError(f"lookahead must be >= 0 m, got {lookahead}")
+        self.floornet = _pretrained("FloorNet", WEIGHTS) if floornet is None else floornet
+        if self.floornet.steps < self.horizon + 1:
+            raise ValueError(f"horizon {self.horizon} needs a FloorNet of >= {self.horizon + 1} "
+                             f"maps; this one gives {self.floornet.steps}")
+        self.lookahead = lookahead
+        self.image_size = self.floornet.image_size
+        self.observation_hint = (f"Make the env with image_view='fisheye' and image_size="
+                                 f"{self.image_size} (FloorNet's image_size).")
+        self._check_observations(env.observation_space)
+
+    def observation_needs(self) -> dict[str, Entry]:
+        """``image``, ``prev_image`` uint8 (S, S, 3) with S = ``image_size``; ``twist`` (2,)."""
+        frame = Entry((self.image_size, self.image_size, 3), np.uint8)
+        return {"image": frame, "prev_image": frame, "twist": Entry((2,), np.floating)}
+
+    def _probabilities(self, obs: dict[str, np.ndarray], twists: np.ndarray) -> np.ndarray:
+        if not np.array_equal(twists, np.broadcast_to(twists[:, :1], twists.shape)):
+            raise ValueError("FloorShield scores rows that hold one twist for the horizon")
+        maps = np.asarray(self.floornet.future(obs["prev_image"], obs["image"], obs["twist"]))
+        expected = (1, self.floornet.steps, self.image_size, self.image_size)
+        if maps.shape != expected:
+            raise PredictionError(f"FloorNet returned shape {maps.shape}, expected {expected}")
+        return path_probabilities(maps[0, :self.horizon + 1], twists[:, 0], self.lookahead)

@@ -1,0 +1,123 @@
+"""The one-shot future floor maps and ``FloorShield``: the two-frame FloorNet's contract, the
+future footprints against the camera model, the reprojected training targets, and the shield's
+decisions on maps with a known obstacle."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+import vunet_gym  # noqa: F401  (registers the ids)
+from vunet_gym import FloorNet
+from vunet_gym.datasets.readers import IGNORE, future_floor_targets
+from vunet_gym.envs.constants import CAMERA_HEIGHT
+from vunet_gym.envs.lens import project_fisheye
+from vunet_gym.models.floornet import FloorNetModel
+from vunet_gym.models.footprint import path_masks, swept_masks
+from vunet_gym.shields.floor_shield import FloorShield, path_probabilities
+
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+
+
+def pixel(x: float, y: float) -> tuple[int, int]:
+    """(row, col) of the lens pixel seeing the floor point (x forward, y left) metres."""
+    u, v = project_fisheye(np.array([x, y, -CAMERA_HEIGHT]))
+    return int(round(v)), int(round(u))
+
+
+def maps_with_obstacle(x: float, steps: int = 5) -> np.ndarray:
+    """(steps, S, S) floor maps, all floor but the pixel that sees the floor x m ahead."""
+    maps = np.ones((steps, 128, 128), np.float32)
+    maps[(slice(None), *pixel(x, 0.0))] = 0.0
+    return maps
+
+
+class StubFloorNet:
+    """A two-frame FloorNet stand-in that returns fixed maps."""
+
+    image_size, steps = 128, 5
+
+    def __init__(self, maps: np.ndarray) -> None:
+        self.maps = maps
+
+    def future(self, prev, cur, twist) -> np.ndarray:
+        return self.maps[None]
+
+
+def test_future_floornet_contract_and_bad_inputs():
+    torch.manual_seed(0)
+    net = FloorNet(FloorNetModel(4, 128, frames=2, steps=5), precision="fp32")
+    frames = np.random.default_rng(0).integers(0, 256, (2, 128, 128, 3), dtype=np.uint8)
+    twist = np.array([[0.3, 0.1], [0.0, -0.5]], np.float32)
+    p = net.future(frames, frames[::-1], twist)
+    assert p.shape == (2, 5, 128, 128) and p.dtype == np.float32 and net.steps == 5
+    assert ((p >= 0) & (p <= 1)).all()
+    np.testing.assert_allclose(net.future(frames[0], frames[1], twist[0]), p[:1], atol=1e-5)
+    assert not np.allclose(net.future(frames[0], frames[1], twist[1]), p[:1])  # twist is read
+    with pytest.raises(ValueError, match="must match"):
+        net.future(frames, frames, twist[:1])
+    with pytest.raises(ValueError, match="twist"):
+        net.future(frames[0], frames[1], np.array([0.3]))
+    with pytest.raises(ValueError, match="2-frame FloorNet"):
+        FloorNet(width=4).future(frames[0], frames[1], twist[0])
+    with pytest.raises(ValueError, match="1-frame FloorNet"):
+        net.floor(frames)
+
+
+def test_future_footprints_lie_where_the_current_view_sees_them():
+    """Straight at 0.5 m/s, period k + 1 sweeps disc centres 0.167 k .. 0.167 (k + 1) + 0.1 m
+    (disc radius 0.206 m): a marker 1.0 m ahead is only in the last period's footprint (k = 4:
+    centres 0.67 .. 0.93 m), and k = 0 is the one-period footprint; a hard left turn never
+    reaches it."""
+    straight, left = path_masks(np.array([[0.5, 0.0], [0.5, 1.0]]), 5)
+    np.testing.assert_array_equal(straight[0], swept_masks(np.array([[0.5, 0.0]]))[0])
+    r, c = pixel(1.0, 0.0)
+    assert [bool(m[r, c]) for m in straight] == [False, False, False, False, True]
+    assert not left[:, r, c].any()
+    assert all(straight[k].sum() > 0 for k in range(5))
+
+
+def test_targets_reproject_the_future_label_into_the_current_view():
+    """The robot drives 0.5 m straight between frames t and t + 1: an obstacle that frame
+    t + 1 sees 0.5 m ahead is 1.0 m ahead in frame t's target; floor the robot drives over
+    (behind frame t + 1's lens) carries no label; a fixed robot's targets are its labels."""
+    floor = np.ones((2, 128, 128), bool)
+    r, c = pixel(0.5, 0.0)
+    floor[1, r - 1:r + 2, c - 1:c + 2] = False
+    moving = future_floor_targets(floor, np.array([[0.0, 0.0, 0.0], [0.5, 0.0, 0.0]]), 0, 3)
+    assert moving.shape == (3, 128, 128) and moving.dtype == np.uint8
+    assert moving[1][pixel(1.0, 0.0)] == 0 and moving[1][pixel(1.5, 0.0)] == 1
+    assert moving[1][pixel(0.25, 0.0)] == IGNORE
+    assert (moving[2] == IGNORE).all()  # past the episode's end
+    np.testing.assert_array_equal(moving[0], floor[0])
+    fixed = future_floor_targets(floor, np.zeros((2, 3)), 0, 2)
+    seen = fixed[1] != IGNORE
+    np.testing.assert_array_equal(fixed[1][seen], floor[1][seen])
+
+
+def test_path_probabilities_count_only_the_floor_each_path_sweeps():
+    twists = np.array([[0.5, 0.0], [0.5, 1.0], [0.0, 0.5]])
+    p = path_probabilities(maps_with_obstacle(1.0), twists)
+    assert p.shape == (3, 5)
+    np.testing.assert_array_equal(p[0], [1, 1, 1, 1, 0])  # reached in the last period only
+    np.testing.assert_array_equal(p[1:], 1.0)  # turning away; turning on the spot
+
+
+def test_the_shield_slows_a_proposal_down_before_the_obstacle():
+    """An obstacle 0.45 m ahead: the proposal (0.5 m/s) and its half (0.25 m/s) reach it
+    within the stop window p(t), p(t + 1); a quarter of it (0.125 m/s) does not."""
+    env = gym.make("vunet_gym/Static-v0", buildings=[3], max_episode_steps=5)
+    shield = FloorShield(env, floornet=StubFloorNet(maps_with_obstacle(0.45)))
+    shield.reset(seed=0)
+    verdict = shield.assess(np.array([0.5, 0.0], np.float32))
+    assert verdict["source"] == "slow 1/4" and verdict["alarm"]
+    np.testing.assert_allclose(verdict["executed"], [0.125, 0.0])
+    far = FloorShield(env, floornet=StubFloorNet(maps_with_obstacle(2.0)))
+    far.reset(seed=0)
+    clear = far.assess(np.array([0.5, 0.0], np.float32))
+    assert clear["source"] == "proposed" and not clear["alarm"]
+    with pytest.raises(ValueError, match="lookahead"):
+        FloorShield(env, floornet=StubFloorNet(maps_with_obstacle(2.0)), lookahead=-0.1)
+    with pytest.raises(ValueError, match="maps"):
+        FloorShield(env, floornet=StubFloorNet(maps_with_obstacle(2.0)), horizon=5)
+    env.close()
