@@ -34,8 +34,18 @@ Reversing faster than ``max_reverse`` is stopped too: the camera cannot see behi
 (2,) float32 [v m/s, omega rad/s]; ``source`` ("proposed", a path name, or "stop");
 ``intervened`` (executed != proposed), ``alarm``, ``stop`` (bool); ``failure`` ("" when none);
 ``rows`` (names of the scored candidates), ``twists`` (rows, 2) their commands and
-``probabilities`` (rows, horizon + 1) float32, NaN after a failure and for rows a lazy shield
-did not need. ``info["cost"]`` is 1.0 on a collision or fall (Safety-Gymnasium).
+``probabilities`` (rows, horizon + 1) float32, NaN after a failure and where a lazy shield did
+not need the score (see "Lazy decisions"). ``info["cost"]`` is 1.0 on a collision or fall
+(Safety-Gymnasium).
+
+Lazy decisions (``lazy_paths``): a multi-path shield scores the rows in the order the rules read
+them and stops as soon as the decision is known: the proposal; if it is unsafe, its slowed
+versions one by one, fastest first, up to the first safe one; if none is, the paths (only for a
+proposal that drives forward, ``decision.CREEP``). A row whose real-frame score p(t) alone
+(``_current_probabilities``, where a shield has it cheaply) is below ``p_min`` is unsafe in
+every window and is not rolled out, and a reversing proposal, stopped whatever the scores, is
+not scored at all. The decision is the eager one: every rule reads unscored (NaN) entries as
+unsafe, exactly where the eager scores are unsafe or not read (the creep rule reads only p(t)).
 
 Observations, action space and the env's random stream pass through untouched; a shield's own
 randomness (if any) comes from ``self.rng``, seeded from ``seed`` and the reset seed.
@@ -43,6 +53,7 @@ randomness (if any) comes from ``self.rng``, seeded from ``seed`` and the reset 
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any, NamedTuple
 
 import gymnasium as gym
@@ -167,23 +178,27 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
         hold_steps: multi-path: stops in a row after which the slowest slowed proposal creeps
             on when the real frame finds it safe (None = never; needs ``slow_factors``).
         seed: seed of the shield's own generator ``self.rng``.
+        lazy_paths: score only the rows a decision needs, with the same decision (module
+            docstring); None = the class's ``lazy_paths``, False = score every row every step.
     """
 
     lazy_paths = False
-    """Multi-path: score the five paths only when the proposed action is unsafe (for shields
-    whose rows cost the same one by one as batched); unscored rows are NaN in the info."""
+    """The default of the ``lazy_paths`` argument: score only the rows a decision needs (module
+    docstring, "Lazy decisions"), for shields whose rows cost about as much one by one as
+    batched."""
 
     def __init__(self, env: gym.Env, mode: str = "multipath", p_min: float = 0.5,
                  horizon: int = HORIZON, v_max: float = 0.5, w0: float = 0.5, paths: int = 5,
                  stop_steps: int | None = None, steer_steps: int | None = None,
                  turn_on_stop: bool = True, max_reverse: float = 0.05,
                  intervention_penalty: float = 0.0, slow_factors: tuple[float, ...] = SLOW_FACTORS,
-                 hold_steps: int | None = HOLD_STEPS, seed: int = 0) -> None:
+                 hold_steps: int | None = HOLD_STEPS, seed: int = 0,
+                 lazy_paths: bool | None = None) -> None:
         gym.utils.RecordConstructorArgs.__init__(  # for env.spec; a subclass records first
             self, mode=mode, p_min=p_min, horizon=horizon, v_max=v_max, w0=w0, paths=paths,
             stop_steps=stop_steps, steer_steps=steer_steps, turn_on_stop=turn_on_stop,
             max_reverse=max_reverse, intervention_penalty=intervention_penalty,
-            slow_factors=slow_factors, hold_steps=hold_steps, seed=seed)
+            slow_factors=slow_factors, hold_steps=hold_steps, seed=seed, lazy_paths=lazy_paths)
         gym.Wrapper.__init__(self, env)
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
@@ -209,6 +224,8 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
             else ()
         self.slow_names = dc.slow_names(self.slow_factors)
         self.hold_steps = hold_steps
+        if lazy_paths is not None:
+            self.lazy_paths = lazy_paths
         self._stops = 0  # consecutive stop verdicts applied
         self._seed = seed
         self.rng = np.random.default_rng(seed)
@@ -231,6 +248,13 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
         """Traversable probabilities (rows, H + 1) of the twist sequences ``twists``
         (rows, H, 2) [v m/s, omega rad/s] from the current observation."""
         raise NotImplementedError
+
+    def _current_probabilities(self, obs: dict[str, np.ndarray],
+                               twists: np.ndarray) -> np.ndarray | None:
+        """p(t) (rows,) of the rows ``twists`` (rows, H, 2) from the real current frame alone,
+        equal to column 0 of ``_probabilities``, for shields that have it cheaply (None here:
+        a lazy decision then rolls out each row it reads)."""
+        return None
 
     # ------------------------------------------------------------------ gym API
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -266,13 +290,8 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
             raise RuntimeError("call reset() before step() or assess()")
         proposed = self._check_action(action)
         rows, twists = self.candidates(proposed)
-        if self.mode == "multipath" and self.lazy_paths:
-            p, failure = self._score(obs, twists[:1])
-            if not failure and dc.unsafe(p, self.p_min, self.stop_steps)[0]:
-                p_paths, failure = self._score(obs, twists[1:])
-            else:
-                p_paths = np.full((len(twists) - 1, self.horizon + 1), np.nan, np.float32)
-            p = np.concatenate([p, p_paths])
+        if self.lazy_paths:
+            p, failure = self._score_lazily(obs, twists, proposed)
         else:
             p, failure = self._score(obs, twists)
         if failure or proposed[0] < -self.max_reverse:
@@ -322,14 +341,60 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
             first = np.concatenate([mine[None], slow, self.path_twists])
         return rows, np.repeat(first[:, None, :], self.horizon, axis=1)
 
+    def _score_lazily(self, obs: dict[str, np.ndarray], twists: np.ndarray,
+                      proposed: np.ndarray) -> tuple[np.ndarray, str]:
+        """Scores (rows, H + 1) of only the rows the decision reads (module docstring, "Lazy
+        decisions"), NaN elsewhere, and the failure ("" if none; all NaN after one)."""
+        p = np.full((len(twists), self.horizon + 1), np.nan, np.float32)
+        if proposed[0] < -self.max_reverse:
+            return p, ""
+        if self.mode != "multipath":
+            return self._score(obs, twists)
+        now, failure = self._checked(lambda: self._current_probabilities(obs, twists),
+                                     (len(twists),))
+        if failure:
+            return p, failure
+        if now is not None:
+            p[:, 0] = now
+
+        def fill(rows: list[int]) -> str:
+            """Score the ``rows`` that p(t) does not already find unsafe."""
+            rows = [r for r in rows if now is None or not dc.below(now[r], self.p_min)]
+            if not rows:
+                return ""
+            p[rows], why = self._score(obs, twists[rows])
+            return why
+
+        slowed = 1 + len(self.slow_factors)
+        for i in range(slowed):  # the proposal, then its slowed versions, fastest first
+            failure = fill([i])
+            if failure or not dc.unsafe(p[i:i + 1], self.p_min, self.stop_steps)[0]:
+                break
+        else:
+            if proposed[0] > dc.CREEP:  # else no path can replace it (decide_multipath)
+                failure = fill(list(range(slowed, len(twists))))
+        return (np.full_like(p, np.nan), failure) if failure else (p, "")
+
     def _score(self, obs: dict[str, np.ndarray], twists: np.ndarray) -> tuple[np.ndarray, str]:
-        shape = (len(twists), self.horizon + 1)
+        """Scores (rows, H + 1) of ``twists`` and "" or why they are unusable (then a stop)."""
+        return self._checked(lambda: self._probabilities(obs, twists),
+                             (len(twists), self.horizon + 1))
+
+    @staticmethod
+    def _checked(compute: Callable[[], np.ndarray | None],
+                 shape: tuple[int, ...]) -> tuple[np.ndarray | None, str]:
+        """``compute()`` as float32 of ``shape`` and "", or (all NaN, why) if it failed (the fail
+        safe, module docstring) or gave NaN, inf, values outside [0, 1] or the wrong shape;
+        (None, "") if it gave None."""
         try:
-            p = np.asarray(self._probabilities(obs, twists), np.float32)
+            p = compute()
         except BUGS:
             raise
         except PREDICTION_ERRORS as e:  # fail safe (module docstring)
             return np.full(shape, np.nan, np.float32), f"{type(e).__name__}: {e}"
+        if p is None:
+            return None, ""
+        p = np.asarray(p, np.float32)
         if p.shape != shape:
             return (np.full(shape, np.nan, np.float32),
                     f"probabilities of shape {p.shape}, expected {shape}")

@@ -19,6 +19,7 @@ from typing import Any, Protocol
 import gymnasium as gym
 import numpy as np
 
+from vunet_gym.models.footprint import footprint_scores, swept_masks
 from vunet_gym.shields.base import Entry, PredictionError, Shield
 from vunet_gym.shields.floor_scores import FloorEstimator, floor_probabilities
 
@@ -82,8 +83,10 @@ class VUNetShield(Shield):
     (``gonet.temporal``) the LSTM runs over the real frames of the episode and each path's
     predictions continue from the state after the current one. All rows
     (multi-path: the proposed action and the five paths) go through one ``predict`` call, so the
-    real frames are encoded once for every path, and all 1 + rows * horizon frames through one
-    ``traversability`` call.
+    real frames are encoded once for every path, and all rows * horizon predicted frames through
+    one ``traversability`` (or ``floor``) call. Decisions are lazy (``lazy_paths``, see
+    :mod:`vunet_gym.shields.base`): p(t) comes from the real frame alone (scored once per frame),
+    and only the rows a decision reads are rolled out.
 
     The env must give ``image`` and ``prev_image`` uint8 (S, S, 3), S the models' ``image_size``
     (the fisheye view: ``image_view="fisheye"``, ``image_size=S``), and ``twist`` (2,) float.
@@ -98,6 +101,8 @@ class VUNetShield(Shield):
         gonet: a :class:`TraversabilityEstimator`; None loads ``GONet.from_pretrained()``
             (estimator "gonet").
     """
+
+    lazy_paths = True
 
     def __init__(self, env: gym.Env, mode: str = "multipath",
                  vunet: FuturePredictor | None = None, gonet: TraversabilityEstimator | None = None,
@@ -136,6 +141,9 @@ class VUNetShield(Shield):
         self._lstm_state: Any = None
         self._unfed: list[np.ndarray] = []
         self._lstm: tuple[np.ndarray, Any, float] | None = None
+        # GONet, FloorNet: (frame, its score: GONet's p or FloorNet's (S, S) map) of the real
+        # frame scored last, reused while the same frame is assessed again
+        self._real: tuple[np.ndarray, np.ndarray] | None = None
 
     def observation_needs(self) -> dict[str, Entry]:
         """``image``, ``prev_image`` uint8 (S, S, 3) with S = ``image_size``; ``twist`` (2,)."""
@@ -143,7 +151,7 @@ class VUNetShield(Shield):
         return {"image": frame, "prev_image": frame, "twist": Entry((2,), np.floating)}
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        self._lstm_state, self._unfed, self._lstm = None, [], None
+        self._lstm_state, self._unfed, self._lstm, self._real = None, [], None, None
         return super().reset(seed=seed, options=options)
 
     def apply(self, verdict: dict[str, Any]):
@@ -156,6 +164,26 @@ class VUNetShield(Shield):
             self._lstm = None
         return super().apply(verdict)
 
+    def _current_probabilities(self, obs: dict[str, np.ndarray],
+                               twists: np.ndarray) -> np.ndarray:
+        """p(t) (rows,) from the real frame alone: GONet's (or GONet-t's) p, the same for every
+        row, or FloorNet's map over each row's next footprint."""
+        cur = obs["image"]
+        if self.temporal:
+            return np.full(len(twists), self._temporal_now(cur)[1])
+        if self._real is None or not np.array_equal(self._real[0], cur):
+            score = (self.floornet.floor(cur[None]) if self.floornet is not None
+                     else self.gonet.traversability(cur[None]))
+            self._real = (cur.copy(), np.asarray(score, np.float32)[0])
+        score = self._real[1]
+        if self.floornet is None:
+            return np.full(len(twists), score)
+        if score.shape != cur.shape[:2]:
+            raise PredictionError(f"FloorNet returned a map of shape {score.shape}, expected "
+                                  f"{cur.shape[:2]}")
+        maps = np.broadcast_to(score, (len(twists), 1, *score.shape))
+        return footprint_scores(maps, swept_masks(twists[:, 0]))[:, 0]
+
     def _probabilities(self, obs: dict[str, np.ndarray], twists: np.ndarray) -> np.ndarray:
         cur = obs["image"]
         predicted = np.asarray(self.vunet.predict(obs["prev_image"], cur, obs["twist"],
@@ -163,31 +191,32 @@ class VUNetShield(Shield):
         expected = (*twists.shape[:2], *cur.shape)
         if predicted.shape != expected:
             raise PredictionError(f"VUNet returned shape {predicted.shape}, expected {expected}")
+        now = self._current_probabilities(obs, twists)[:, None]
         if self.floornet is not None:
-            try:
-                return floor_probabilities(self.floornet, cur, predicted, twists)
+            try:  # its column 0 rescores the real frame: dropped for ``now``, lazy or not
+                future = floor_probabilities(self.floornet, cur, predicted, twists)[:, 1:]
             except ValueError as err:  # a map of the wrong shape: an unusable output
                 raise PredictionError(str(err)) from err
-        if self.temporal:
-            return self._temporal_probabilities(cur, predicted)
-        frames = np.concatenate([cur[None], predicted.reshape(-1, *cur.shape)])
-        p = np.asarray(self.gonet.traversability(frames), np.float64)
-        if p.shape != (len(frames),):
-            raise PredictionError(f"GONet returned shape {p.shape}, expected ({len(frames)},)")
-        return np.concatenate([np.full((len(twists), 1), p[0]),
-                               p[1:].reshape(twists.shape[:2])], axis=1)
+        elif self.temporal:
+            future, _ = self.gonet.sequences(predicted, self._temporal_now(cur)[0])
+        else:
+            frames = predicted.reshape(-1, *cur.shape)
+            p = np.asarray(self.gonet.traversability(frames), np.float64)
+            if p.shape != (len(frames),):
+                raise PredictionError(f"GONet returned shape {p.shape}, expected "
+                                      f"({len(frames)},)")
+            future = p.reshape(twists.shape[:2])
+        return np.concatenate([now, future], axis=1)
 
-    def _temporal_probabilities(self, cur: np.ndarray, predicted: np.ndarray) -> np.ndarray:
+    def _temporal_now(self, cur: np.ndarray) -> tuple[Any, float]:
         """GONet-t as in the authors' node: the LSTM state carried over the real frames scores
         the current frame ``cur`` (once per real step, however often the same frame is
-        assessed); each path's predictions continue from the state after it."""
+        assessed) -> (the state after it, from which each path's predictions continue, p(t))."""
         if self._lstm is None or not np.array_equal(self._lstm[0], cur):
             p_real, state = self.gonet.sequences(np.stack([*self._unfed, cur])[None],
                                                  self._lstm_state)
             self._lstm = (cur.copy(), state, float(p_real[0, -1]))
-        _, state, p_now = self._lstm
-        p, _ = self.gonet.sequences(predicted, state)
-        return np.concatenate([np.full((len(predicted), 1), p_now), p], axis=1)
+        return self._lstm[1], self._lstm[2]
 
 
 def vunet_gonet_shield(env: gym.Env, mode: str = "multipath",

@@ -107,7 +107,7 @@ def test_early_warning_current_frame_stops():
 
 
 def test_multipath_keeps_a_safe_proposal_in_one_batch():
-    shield = shielded(lambda v, w, s: 0.9)
+    shield = shielded(lambda v, w, s: 0.9, lazy_paths=False)
     info = step(shield, [0.2, -0.3])
     assert info["source"] == "proposed" and not info["intervened"] and not info["alarm"]
     twists = shield.vunet.calls[-1]
@@ -115,7 +115,11 @@ def test_multipath_keeps_a_safe_proposal_in_one_batch():
     np.testing.assert_allclose(twists[:, 0], [[0.2, -0.3]] + multipath_twists(5, 0.5, 0.5).tolist(),
                                atol=1e-6)
     assert info["rows"] == ("proposed", "LL", "L", "C", "R", "RR")
+    lazy = shielded(lambda v, w, s: 0.9)  # the default: a safe proposal is all it rolls out
+    assert step(lazy, [0.2, -0.3])["source"] == "proposed"
+    assert [c.shape for c in lazy.vunet.calls] == [(1, 4, 2)]
     shield.close()
+    lazy.close()
 
 
 def wall_ahead_right(v, w, step):
@@ -205,7 +209,7 @@ class StubGONetT(StubGONet):
 def test_gonet_t_state_follows_the_real_frames_once_per_step():
     env = gym.make("vunet_gym/Static-v0", **FAST)
     gonet = StubGONetT(lambda v, w, s: 0.2 if w > 0.9 else 0.8)
-    shield = VUNetShield(env, mode="multipath", vunet=StubVUNet(), gonet=gonet)
+    shield = VUNetShield(env, mode="multipath", vunet=StubVUNet(), gonet=gonet, lazy_paths=False)
     shield.reset(seed=0)
     for _ in range(3):
         shield.assess(np.array([0.3, 0.0], np.float32))  # assessing again reuses p(t)
@@ -427,7 +431,9 @@ def test_info_contract_penalty_and_bad_actions():
 
 @pytest.mark.filterwarnings("ignore::UserWarning")  # wrapper, infinite goal bound, action range
 def test_env_checkers_pass_on_wrapped_envs():
-    for shield in (shielded(lambda v, w, s: 0.9),
+    # eager: gymnasium's checker compares infos with np.allclose, to which the NaN of rows a
+    # lazy decision did not score are never equal
+    for shield in (shielded(lambda v, w, s: 0.9, lazy_paths=False),
                    DepthShield(gym.make("vunet_gym/Static-v0", **FAST).unwrapped)):
         gym_check_env(shield, skip_render_check=True)
         sb3_check_env(shield, warn=True)
