@@ -61,12 +61,16 @@ class TraversabilityEstimator(Protocol):
 
 def _pretrained(name: str, weights: str | None = None) -> Any:
     """``vunet_gym.api.<name>.from_pretrained()`` (of the shipped ``weights`` file stem, None =
-    the default) with an error that says what to pass instead."""
+    the default) on this machine's runtime (``vunet_gym.models.runtime.choose_runtime``), with
+    an error that says what to pass instead."""
     try:
         from vunet_gym.models import pretrained as api
+        from vunet_gym.models.runtime import choose_runtime, on_runtime
 
+        runtime = choose_runtime()
         path = None if weights is None else api.shipped_weights(weights)
-        return getattr(api, name).from_pretrained(path)
+        net = getattr(api, name).from_pretrained(path, precision=runtime.precision)
+        return net if name == "VUNet" else on_runtime(net, runtime)
     except (ImportError, FileNotFoundError, OSError) as e:
         raise RuntimeError(f"VUNetShield needs {name.lower()}= or the shipped weights "
                            f"({name}.from_pretrained() failed: {e})") from e

@@ -141,8 +141,8 @@ def test_cells_are_keyed_by_runtime_precision_torch_and_code(tmp_path, monkeypat
 
     cfg = EvalConfig(out=str(tmp_path), episodes=1, max_steps=3)
     here = cfg.cell_key("vunet", float("nan"))
-    assert here["torch"] == torch.__version__ and here["runtime"] == "torch-eager"
-    assert here["precision"] in ("bf16", "fp32") and len(here["code"]) == 12
+    assert here["torch"] == torch.__version__ and here["precision"] in ("bf16", "fp32")
+    assert here["runtime"] == f"torch-{here['precision']}" and len(here["code"]) == 12
     assert "precision" not in cfg.cell_key("oracle", float("nan"))  # no learned nets
     assert cfg.cell_key("oracle", float("nan"))["code"] == here["code"]
     other = "fp32" if here["precision"] == "bf16" else "bf16"

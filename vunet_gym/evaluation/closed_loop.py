@@ -49,14 +49,21 @@ SCORER_OF = {"floor": ("floornet-future",), "vunet": ("vunet", "floornet"),
 
 
 def learned_runtime() -> dict[str, str]:
-    """How the learned shields run their nets on this machine: runtime, precision (bf16 only
-    where the CPU runs it natively: it moves p by up to 0.11) and torch's version."""
+    """How the learned shields run their nets on this machine (what ``VUNetShield`` loads the
+    shipped weights on: ``vunet_gym.models.runtime.choose_runtime``): runtime, precision (bf16
+    only where the CPU runs it natively: it moves p by up to 0.11), torch's version and, when it
+    runs GONet / FloorNet, ONNX Runtime's."""
     import torch
 
-    from vunet_gym.models.inference import bf16_supported
+    from vunet_gym.models.runtime import choose_runtime
 
-    precision = "bf16" if bf16_supported(torch.device("cpu")) else "fp32"
-    return {"runtime": "torch-eager", "precision": precision, "torch": torch.__version__}
+    runtime = choose_runtime()
+    versions = {"torch": torch.__version__}
+    if runtime.name == "onnxruntime":
+        import onnxruntime
+
+        versions["onnxruntime"] = onnxruntime.__version__
+    return {"runtime": runtime.name, "precision": runtime.precision, **versions}
 
 
 @dataclass(frozen=True)
