@@ -1,8 +1,9 @@
-"""Ray generation (same bytes as a local run; a killed run resumes) and torchrun data-parallel
-training (same gradients as one process on the same global batch; resumes at another world
-size). Marked ``distributed``: needs ``pip install -e ".[distributed]"``, run with
-``pytest -m distributed``. Run as a script (``torchrun ... test_distributed.py OUT EPOCHS``)
-this file is the tiny training job the tests launch."""
+"""Ray generation (same bytes as a local run; a killed run resumes), eval-shield cells shared
+between backends, and torchrun data-parallel training (same gradients as one process on the
+same global batch; resumes at another world size). Marked ``distributed``: needs
+``pip install -e ".[distributed]"``, run with ``pytest -m distributed``. Run as a script
+(``torchrun ... test_distributed.py OUT EPOCHS``) this file is the tiny training job the tests
+launch."""
 
 import hashlib
 import os
@@ -74,6 +75,19 @@ def test_a_killed_ray_run_resumes_with_nothing_lost(tmp_path, local_reference):
                  progress=False, backend="ray")
     assert s["skipped"] >= len(done) and s["total_episodes"] == 6
     assert _digests(folder) == local_reference
+
+
+def test_eval_shield_cells_made_on_ray_are_reused_locally(tmp_path):
+    pytest.importorskip("ray")
+    from vunet_gym.evaluation.closed_loop import EvalConfig, run_eval
+
+    cfg = EvalConfig(out=str(tmp_path), scenarios=("Static",), drivers=("careful", "reckless"),
+                     shields=("none",), episodes=1, max_steps=8)
+    on_ray = run_eval(cfg, workers=2, backend="ray")["results"]
+    cells = {f: f.read_bytes() for f in (tmp_path / "cells").glob("*.json")}
+    assert len(cells) == 2
+    assert run_eval(cfg)["results"] == on_ray  # local: nothing left to run
+    assert {f: f.read_bytes() for f in (tmp_path / "cells").glob("*.json")} == cells
 
 
 def _tiny_job(out: Path, epochs: int) -> None:
