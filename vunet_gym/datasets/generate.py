@@ -220,8 +220,8 @@ def generate(cfg: GenConfig, workers: int | None = 1, progress: bool = True,
     """Generate every missing episode of ``cfg`` whose building is in ``splits`` on
     ``backend`` (:mod:`vunet_gym.backends`: "local" with ``workers`` processes, or "ray" with
     at most ``workers`` tasks in flight, None = every CPU of the cluster at ``address``);
-    returns a summary (``seconds`` and ``frames_per_s`` exclude ``startup_s``, the backend's
-    start).
+    returns a summary (``seconds`` and ``frames_per_s`` exclude ``startup_s``, the time Ray
+    takes to start or join a cluster).
 
     Each job writes its episode file atomically under ``cfg.out`` (on a Ray cluster a path
     every node can reach), so the backend changes no byte. Finished, readable episode files
