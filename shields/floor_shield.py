@@ -26,6 +26,11 @@ from vunet_gym.shields.base import Entry, PredictionError, Shield
 from vunet_gym.shields.vunet_shield import _pretrained
 
 WEIGHTS = "floornet-future"  # the shipped weights' file stem
+FLOOR_P_MIN = 0.9
+"""The default threshold. A footprint's score is its lowest pixel, and FloorNet's errors on the
+balanced picks are missed obstacles, not false ones: at 0.5 the label's footprint missed 46 of
+200 untraversable test frames and flagged 2 of 200 traversable ones. Chosen on the validation
+picks (see docs/experiments.md)."""
 
 
 class FutureFloorEstimator(Protocol):
@@ -61,15 +66,16 @@ class FloorShield(Shield):
         floornet: a :class:`FutureFloorEstimator`; None loads the shipped
             ``floornet-future`` weights.
         lookahead: metres of floor beyond each period's travel that must be free.
+        p_min: the traversable-probability threshold (``FLOOR_P_MIN``).
     """
 
     def __init__(self, env: gym.Env, mode: str = "multipath",
                  floornet: FutureFloorEstimator | None = None, lookahead: float = LOOKAHEAD,
-                 **shield_kwargs: Any) -> None:
+                 p_min: float = FLOOR_P_MIN, **shield_kwargs: Any) -> None:
         gym.utils.RecordConstructorArgs.__init__(self, mode=mode, floornet=floornet,
-                                                 lookahead=lookahead, **shield_kwargs,
-                                                 _disable_deepcopy=True)
-        super().__init__(env, mode, **shield_kwargs)
+                                                 lookahead=lookahead, p_min=p_min,
+                                                 **shield_kwargs, _disable_deepcopy=True)
+        super().__init__(env, mode, p_min=p_min, **shield_kwargs)
         if not lookahead >= 0.0:
             raise ValueError(f"lookahead must be >= 0 m, got {lookahead}")
         self.floornet = _pretrained("FloorNet", WEIGHTS) if floornet is None else floornet

@@ -9,7 +9,7 @@ import gymnasium as gym
 
 from vunet_gym.envs.registration import SCENARIOS
 from vunet_gym.shields.depth_shield import DepthShield
-from vunet_gym.shields.floor_shield import FloorShield
+from vunet_gym.shields.floor_shield import FLOOR_P_MIN, FloorShield
 from vunet_gym.shields.oracle_shield import OracleShield
 from vunet_gym.shields.vunet_shield import VUNetShield, vunet_gonet_shield, vunet_t_shield
 
@@ -17,6 +17,14 @@ SHIELDS = {"floor": FloorShield, "vunet": VUNetShield, "vunet-gonet": vunet_gone
            "vunet-t": vunet_t_shield, "depth": DepthShield, "oracle": OracleShield}
 """floor: one-shot future floor maps + footprint geometry; vunet: VUNet's predicted frames +
 FloorNet footprints; vunet-gonet: VUNet + GONet (the paper); vunet-t: VUNet + GONet-t."""
+
+
+PAPER_P_MIN = 0.5  # the paper's threshold: every shield's but FloorShield's default
+
+
+def default_p_min(name: str) -> float:
+    """The traversable-probability threshold shield ``name`` runs at when none is given."""
+    return FLOOR_P_MIN if name == "floor" else PAPER_P_MIN
 
 
 def make_shield(name: str, env: gym.Env, **kwargs: Any) -> gym.Env:

@@ -195,7 +195,10 @@ def overlay(view: np.ndarray, verdict: dict, paths: tuple[str, ...], steps: int,
 
 
 def fig7(shield, obs: dict, verdict: dict) -> np.ndarray:
-    """Previous and current images, then each path's predicted images with p underneath."""
+    """Previous and current images, then each path's predicted images with p underneath (a
+    VUNet shield), or the future floor maps with each row's footprints (the floor shield)."""
+    if not hasattr(shield, "vunet"):
+        return floor_figure(shield, obs, verdict)
     rows, twists = shield.candidates(verdict["proposed"])
     pred = shield.vunet.predict(obs["prev_image"], obs["image"], obs["twist"],
                                 twists.astype(np.float32))
@@ -207,6 +210,36 @@ def fig7(shield, obs: dict, verdict: dict) -> np.ndarray:
             images.append(pred[r, k])
             labels.append(f"{name} t+{k + 1} p={verdict['probabilities'][r, k + 1]:.2f}")
     return strip(images, pred.shape[1], labels)
+
+
+def floor_figure(shield, obs: dict, verdict: dict) -> np.ndarray:
+    """Previous and current images and the floor maps now and 1 .. H periods ahead (red 0 ..
+    green 1 over the current image); then one row per candidate: its footprint of each period
+    outlined in white on that map, with p underneath."""
+    from vunet_gym.models.footprint import path_masks
+
+    maps = shield.floornet.future(obs["prev_image"], obs["image"], obs["twist"])[0]
+    steps = shield.horizon + 1
+    cur = obs["image"].astype(np.float32)
+
+    def tint(m: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
+        colour = np.stack([255 * (1 - m), 255 * m, np.zeros_like(m)], axis=-1)
+        out = 0.5 * cur + 0.5 * colour
+        if mask is not None:
+            out[mask] = (255, 255, 255)
+        return out.astype(np.uint8)
+
+    images = [obs["prev_image"], obs["image"]] + [tint(maps[k]) for k in range(steps)]
+    labels = ["previous", "current"] + [f"floor t+{k}" for k in range(steps)]
+    rows, twists = shield.candidates(verdict["proposed"])
+    footprints = path_masks(twists[:, 0], steps, lookahead=shield.lookahead)
+    for r, (name, masks) in enumerate(zip(rows, footprints, strict=True)):
+        edges = [m & ~cv2.erode(m.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+                 for m in masks]
+        images += [np.zeros_like(obs["image"])] * 2 + [tint(maps[k], edges[k])
+                                                        for k in range(steps)]
+        labels += [name, ""] + [f"p={verdict['probabilities'][r, k]:.2f}" for k in range(steps)]
+    return strip(images, steps + 2, labels)
 
 
 def map_window(top: np.ndarray, env, size: tuple[int, int], span: float = 6.0) -> np.ndarray:

@@ -19,9 +19,10 @@ def add_backend_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _demo(args: argparse.Namespace) -> None:
-    from vunet_gym.apps.demo import DEMO_BUILDING, DEMO_SEED, run_demo
+    from vunet_gym.apps.demo import DEMO_BUILDING, DEMO_SEED, DEMO_SHIELD, run_demo
 
-    s = run_demo(args.out, steps=args.steps, driver=args.driver, shield_name=args.shield,
+    s = run_demo(args.out, steps=args.steps, driver=args.driver,
+                 shield_name=args.shield or DEMO_SHIELD,
                  threads=args.threads, seed=DEMO_SEED if args.seed is None else args.seed,
                  building=DEMO_BUILDING if args.building is None else args.building)
     end = {"goal": "at the goal", "collision": "in a collision", "fall": "in a fall",
@@ -158,9 +159,10 @@ def build_parser() -> argparse.ArgumentParser:
                       help="scripted teleoperator; reckless: full speed at the nearest obstacle "
                       "or person, turning a while when held; commuter: full speed along the "
                       "shortest path to the goal, ignoring people (default: reckless)")
-    demo.add_argument("--shield", default="vunet", choices=["vunet", "vunet-gonet"],
-                      help="multi-path shield: vunet (VUNet + FloorNet footprints) or "
-                      "vunet-gonet (VUNet + GONet, the paper's) (default: vunet)")
+    demo.add_argument("--shield", default=None, choices=["floor", "vunet", "vunet-gonet"],
+                      help="multi-path shield: floor (one-shot future floor maps + footprint "
+                      "geometry), vunet (VUNet + FloorNet footprints) or vunet-gonet (VUNet + "
+                      "GONet, the paper's) (default: the demo's, apps.demo.DEMO_SHIELD)")
     demo.add_argument("--threads", type=int, default=1,
                       help="torch threads for the shield's nets (default: 1; two on two cores "
                       "shared with other jobs were several times slower)")

@@ -39,7 +39,7 @@ from vunet_gym.evaluation.report import plot_results, results_markdown
 from vunet_gym.evaluation.shield_metrics import summarise
 from vunet_gym.files import write_json, write_text
 from vunet_gym.provenance import shipped_weights_digest, source_digest
-from vunet_gym.shields.registry import make_shielded_env
+from vunet_gym.shields.registry import default_p_min, make_shielded_env
 
 SHIELD_NAMES = ("none", "floor", "vunet", "vunet-gonet", "depth", "oracle")  # the default grid
 SHIELD_CHOICES = (*SHIELD_NAMES, "vunet-t")  # vunet-t: scored by GONet-t (`train gonet-t`)
@@ -79,10 +79,15 @@ class EvalConfig:
     seed: int = 0
     split: str = "test"  # the buildings driven: "test" (held out) or "val" (for tuning)
     mode: str = "multipath"
-    p_min: float = 0.5  # the shields' traversable-probability threshold (the paper's)
+    p_min: float | None = None  # traversable-probability threshold; None = each shield's own
+    # (shields.registry.default_p_min: the paper's 0.5, FloorShield's chosen on validation)
     depth_threshold: float | None = None  # metres; None = fit on validation buildings
     fit_frames: int = 600
     extra: dict[str, Any] = field(default_factory=dict)  # more Shield kwargs (horizon, ...)
+
+    def shield_p_min(self, shield: str) -> float:
+        """The threshold ``shield`` runs at: ``p_min``, else the shield's default."""
+        return default_p_min(shield) if self.p_min is None else self.p_min
 
     def cell_key(self, shield: str, depth_threshold: float) -> dict[str, Any]:
         """What a cell's episodes depend on (more ``episodes`` extend a cell), with the
@@ -94,7 +99,7 @@ class EvalConfig:
         if shield != "none":
             stop, steer = windows(self.mode, self.extra.get("horizon", HORIZON),
                                   self.extra.get("stop_steps"), self.extra.get("steer_steps"))
-            key |= {"mode": self.mode, "p_min": self.p_min, **self.extra,
+            key |= {"mode": self.mode, "p_min": self.shield_p_min(shield), **self.extra,
                     "stop_steps": stop, "steer_steps": steer}
         if shield == "depth":
             key["threshold"] = depth_threshold
@@ -191,7 +196,8 @@ def run_cell(cfg: EvalConfig, scenario: str, driver: str, shield: str,
     if progress is not None:
         progress.update(min(len(episodes), cfg.episodes))
     if len(episodes) < cfg.episodes:
-        kwargs = ({"mode": cfg.mode, "p_min": cfg.p_min, **cfg.extra} if shield != "none"
+        kwargs = ({"mode": cfg.mode, "p_min": cfg.shield_p_min(shield), **cfg.extra}
+                  if shield != "none"
                   else {})
         if shield == "depth":
             kwargs["threshold"] = depth_threshold

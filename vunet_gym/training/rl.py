@@ -102,7 +102,7 @@ class RLConfig:
     scenario: str = "Static"
     buildings: tuple[int, ...] | None = None  # None = the "train" split of the default data sets
     mode: str = "multipath"
-    p_min: float = 0.5  # the shield's traversable-probability threshold (the paper's 0.5)
+    p_min: float | None = None  # the shield's threshold; None = its own (registry.default_p_min)
     intervention_penalty: float = 0.0
     goal_distance: tuple[float, float] = (1.5, 4.0)  # metres
     max_episode_steps: int = 150
@@ -122,8 +122,8 @@ def make_rl_env(cfg: RLConfig, split: str = "train", seed_offset: int = 0) -> gy
                    goal_distance=tuple(cfg.goal_distance),
                    max_episode_steps=cfg.max_episode_steps)
     kwargs = {} if cfg.shield == "none" else {
-        "mode": cfg.mode, "p_min": cfg.p_min, "intervention_penalty": cfg.intervention_penalty,
-        "seed": cfg.seed + seed_offset}
+        "mode": cfg.mode, "intervention_penalty": cfg.intervention_penalty,
+        "seed": cfg.seed + seed_offset, **({} if cfg.p_min is None else {"p_min": cfg.p_min})}
     return PolicyObservation(make_shield(cfg.shield, env, **kwargs))
 
 
