@@ -184,8 +184,8 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     lazy_paths = False
     """The default of the ``lazy_paths`` argument: score only the rows a decision needs (module
-    docstring, "Lazy decisions"), for shields whose rows cost about as much one by one as
-    batched."""
+    docstring, "Lazy decisions"); on for the learned and privileged shields, whose rows cost
+    much (a rollout, a look-ahead) against the cheap depth rows."""
 
     def __init__(self, env: gym.Env, mode: str = "multipath", p_min: float = 0.5,
                  horizon: int = HORIZON, v_max: float = 0.5, w0: float = 0.5, paths: int = 5,

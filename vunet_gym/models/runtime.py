@@ -12,11 +12,14 @@ Runtimes, fastest first where each applies:
 
 ``choose_runtime`` takes ``torch-bf16`` where it runs natively, else ``torch-fp32``: ONNX Runtime
 is used only when asked for (``VUNET_GYM_RUNTIME=onnxruntime``), because on the AVX2-only AMD
-EPYC this was measured on (2 shared cores, one thread, 128 px, fp32, medians of 12 interleaved
-calls, load average 3-5) it was no faster: VUNet's 8 x 4 rollout 502 ms on torch against 806 ms
-on ORT 1.32 (patched SNet), GONet on 33 frames 149 / 139 ms, FloorNet 112 / 117 ms
-(``vunet-gym bench shield`` prints this machine's figures). Asked for but not installed, it
-falls back to ``torch-fp32`` with a warning. int8 was not tried: float32 ORT did not pay.
+EPYC this was measured on (2 shared cores, 128 px, fp32, medians of 12 interleaved calls, load
+average 3-5) it was no faster on one thread: VUNet's 8 x 4 rollout 502 ms on torch (folded,
+channels_last) against 806 ms on ORT 1.32 (with SNet patched to export), GONet on 33 frames
+149 / 139 ms, FloorNet 112 / 117 ms. On two threads of those busy cores ORT came out ahead
+(1587 / 1260, 715 / 318, 581 / 323 ms: torch's OpenMP threads wait for each other) but both
+were far slower than on one thread: there the remedy is one thread, not ORT. ``vunet-gym bench
+shield`` prints a machine's own figures. Asked for but not installed, ORT falls back to
+``torch-fp32`` with a warning. int8 was not tried: float32 ORT did not pay.
 """
 
 from __future__ import annotations
