@@ -54,9 +54,7 @@ from vunet_gym.models.vunet import VUNetModel
 TARGETS_MS = {"multipath_ms": 50.0, "early_warning_ms": 15.0}
 MODES = ("multipath", "early_warning")
 DECISION_KEYS = ("executed", "source", "alarm", "stop")  # what "identical decisions" compares
-
-
-FP32 = rt.Runtime("torch-fp32", "fp32")
+FP32 = rt.Runtime("torch-fp32", "fp32")  # the reference
 
 
 @dataclass
