@@ -1,4 +1,5 @@
-"""Shielded PPO: the policy observation, a few hundred steps with a shield, resume, determinism."""
+"""Shielded PPO: the policy observation, a few hundred steps with a shield, resume, determinism,
+PPO-Lag's multiplier across a resume, the batched vector shield."""
 
 import csv
 import json
@@ -84,3 +85,48 @@ def test_resume_loads_only_the_model_its_state_names(tmp_path):
     model.write_bytes(model.read_bytes() + b"tampered")
     with pytest.raises(ValueError, match="SHA-256 mismatch"):
         train_rl(RLConfig(**{**cfg.__dict__, "steps": 128}), progress=False)
+
+
+def replayed_lambda(rows, rollout: int, lr: float, limit: float = 0.0) -> float:
+    """PPO-Lag's multiplier replayed from the log: one update per rollout of ``rollout`` steps
+    from the costs of the episodes that ended in it."""
+    lam, last = 0.0, max(int(r["timesteps"]) for r in rows)
+    for end in range(rollout, last + rollout, rollout):
+        costs = [float(r["cost"]) for r in rows if end - rollout < int(r["timesteps"]) <= end]
+        if costs:
+            lam = max(0.0, lam + lr * (np.mean(costs) - limit))
+    return lam
+
+
+def test_lagrangian_run_keeps_lambda_across_a_resume(tmp_path):
+    """PPO-Lag on 2 sub-envs: lambda follows its update rule through a resume (state.json,
+    summary, CSV and TensorBoard), and the log has no duplicate rows."""
+    cfg = RLConfig(shield="none", steps=128, out=str(tmp_path), lagrangian=True, lambda_lr=1.0,
+                   envs=2, **TINY)
+    first = train_rl(cfg, progress=False)
+    run = tmp_path / "none-lagrangian"
+    saved = json.loads((run / "state.json").read_text())["lambda"]
+    assert saved == first["lambda"]
+    resumed = train_rl(RLConfig(**{**cfg.__dict__, "steps": 384}), progress=False)
+    rows = read_log(run / "log.csv")
+    assert [int(r["episode"]) for r in rows] == list(range(1, len(rows) + 1))
+    assert resumed["timesteps"] == 384 and resumed["cumulative_cost"] > 0
+    lam = json.loads((run / "state.json").read_text())["lambda"]
+    assert lam == resumed["lambda"] > 0
+    assert lam == pytest.approx(replayed_lambda(rows, 2 * TINY["n_steps"], lr=1.0))
+    after = [r for r in rows if int(r["timesteps"]) > 128]
+    assert float(after[0]["lambda"]) == pytest.approx(saved)  # the resumed run starts from it
+    assert list((run / "tb").rglob("events.out.tfevents*"))
+
+
+def test_batched_floor_shield_trains_as_the_per_env_one(tmp_path):
+    """Two floor-shielded sub-envs (shipped FloorNet): one batched vector shield gives the run
+    of one shield per sub-env, row for row."""
+    cfg = RLConfig(shield="floor", steps=64, envs=2, **{**TINY, "n_steps": 32, "eval_episodes": 0})
+    logs = []
+    for batched in (False, True):
+        out = tmp_path / str(batched)
+        train_rl(RLConfig(**{**cfg.__dict__, "out": str(out), "batched": batched}), progress=False)
+        logs.append(read_log(out / "floor" / "log.csv"))
+    assert logs[0] == logs[1] and len(logs[0]) >= 2
+    assert sum(int(r["interventions"]) for r in logs[0]) > 0  # the shield acted

@@ -1,21 +1,33 @@
 """``vunet-gym train-rl``: Stable-Baselines3 PPO on goal reaching, with a shield in the loop.
 
-Wrapping order: ``PolicyObservation(Shield(TimeLimit(env)))``. The shield sees the camera (the
-env's full observation); the policy sees a small vector built outside the shield
+Wrapping order: ``PolicyObservation(Shield(TimeLimit(env)))`` in each of ``envs`` sub-envs of a
+``DummyVecEnv``; with ``batched``, ``VecPolicyObservation(VecShield(DummyVecEnv(
+PolicyObservation(TimeLimit(env), keep=True))))``: one shield over the vector env, one batched
+model call per step (``vunet_gym.shields.vector``), the same decisions. The shield sees the
+camera (the env's full observation); the policy sees a small vector built outside the shield
 (``PolicyObservation``): goal distance and bearing, the measured twist and a coarse range scan
 from the forward depth image. The task is the env's own reward (progress to the goal, a time
 penalty, -10 on a collision or fall, +10 at the goal) minus the shield's optional intervention
 penalty.
 
-Per run, under ``OUT/<shield>/``: ``log.csv`` (one row per episode: ``timesteps``, ``episode``,
-``return``, ``length``, ``success``, ``cost`` (collisions + falls), ``cumulative_cost``,
-``interventions``, ``failures`` (shield fail-safe stops)), ``summary.json`` and the checkpoint,
-written every ``checkpoint_every`` steps; rerunning the same command resumes from it. The
-checkpoint is ``model-<timesteps>.zip`` plus ``state.json``, which names that file and its
-SHA-256: the model is written first under its own name, then ``state.json`` atomically, then
-older models are deleted, so a kill at any point leaves a state and the model it names. On
-resume the model's digest must match (``PPO.load`` unpickles, so only a file this code wrote
-for this state is loaded). After
+PPO-Lag (``lagrangian``, the safe-RL baseline, after OmniSafe's PPO-Lag on SB3): the reward is
+also penalised by lambda * cost per step (``VecCostPenalty``), and after each rollout lambda <-
+max(0, lambda + ``lambda_lr`` * (mean cost of the episodes that ended in it - ``cost_limit``))
+(unchanged when none ended); the rollout was collected under the previous lambda.
+
+Per run, under ``OUT/<run>/`` (``run_name``: the shield, ``-lagrangian`` appended for PPO-Lag):
+``log.csv`` (one row per episode: ``timesteps``, ``episode``, ``return`` (the reward trained on,
+penalties included), ``length``, ``success``, ``cost`` (collisions + falls),
+``cumulative_cost``, ``interventions``, ``failures`` (shield fail-safe stops), ``lambda`` (PPO-Lag's
+multiplier at the episode's end, 0 without)), ``tb/`` (TensorBoard: PPO's losses and, per
+rollout, the means of its ended episodes and lambda), ``summary.json`` and the checkpoint,
+written at the first rollout start (after PPO's update) past each ``checkpoint_every`` steps;
+rerunning the same command resumes from it. The checkpoint is ``model-<timesteps>.zip`` plus
+``state.json`` (rows, cumulative cost, lambda), which names that file and its SHA-256: the model
+is written first under its own name, then ``state.json`` atomically, then older models are
+deleted, so a kill at any point leaves a state and the model it names. On resume the model's
+digest must match (``PPO.load`` unpickles, so only a file this code wrote for this state is
+loaded). After
 each run, ``OUT/train_rl.png`` (cumulative cost and success against steps, every run found) and
 ``OUT/train_rl.md`` (the comparison at equal steps) are rewritten.
 
@@ -31,8 +43,8 @@ import io
 import json
 import os
 import time
-from collections.abc import Callable
 from dataclasses import asdict, dataclass
+from functools import partial
 from typing import Any
 
 import gymnasium as gym
@@ -40,8 +52,8 @@ import numpy as np
 import torch
 from gymnasium import spaces
 from stable_baselines3 import PPO
-from stable_baselines3.common.callbacks import BaseCallback, CallbackList, EveryNTimesteps
-from stable_baselines3.common.vec_env import DummyVecEnv
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecEnvWrapper
 from tqdm import tqdm
 
 from vunet_gym.datasets.splits import split_buildings
@@ -54,15 +66,17 @@ STATE_FILE = "state.json"
 SCAN_BINS = 8
 SCAN_RANGE = 4.5  # metres, the depth camera's range
 GOAL_SCALE = 5.0  # metres: goal distances are divided by this
+POLICY = "policy"  # the policy's entry of a kept observation (PolicyObservation(keep=True))
 
 
 class PolicyObservation(gym.ObservationWrapper):
     """The policy's observation (5 + ``SCAN_BINS``,) float32 in [-2, 2]: goal distance / 5 m,
     sin and cos of the goal bearing, v / V_MAX (0.5 m/s), omega / W_MAX (1 rad/s), and the nearest
     obstacle in each of ``SCAN_BINS`` bearing sectors of the depth camera (left to right, metres
-    / 4.5, 1 = nothing within range, 0 = too close to see). Needs the env's ``depth``."""
+    / 4.5, 1 = nothing within range, 0 = too close to see). Needs the env's ``depth``. With
+    ``keep``, the env's Dict observation plus this vector as ``POLICY`` (for a vector shield)."""
 
-    def __init__(self, env: gym.Env) -> None:
+    def __init__(self, env: gym.Env, keep: bool = False) -> None:
         super().__init__(env)
         if "depth" not in env.observation_space.spaces:
             raise ValueError("PolicyObservation needs the depth observation: make the env with "
@@ -70,9 +84,12 @@ class PolicyObservation(gym.ObservationWrapper):
         fov = env.unwrapped.camera.depth_fov_deg
         self._fov = fov
         self._edges = np.linspace(np.radians(fov[0]) / 2, -np.radians(fov[0]) / 2, SCAN_BINS + 1)
-        self.observation_space = spaces.Box(-2.0, 2.0, (5 + SCAN_BINS,), np.float32)
+        box = spaces.Box(-2.0, 2.0, (5 + SCAN_BINS,), np.float32)
+        self.keep = keep
+        self.observation_space = spaces.Dict({**env.observation_space.spaces, POLICY: box}) \
+            if keep else box
 
-    def observation(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+    def observation(self, obs: dict[str, np.ndarray]) -> np.ndarray | dict[str, np.ndarray]:
         from vunet_gym.shields.depth_shield import depth_points
 
         dist, bearing = (float(x) for x in obs["goal"])
@@ -88,7 +105,51 @@ class PolicyObservation(gym.ObservationWrapper):
             np.minimum.at(scan, sector, np.minimum(r, 1.0))
         head = [min(dist / GOAL_SCALE, 2.0), np.sin(bearing), np.cos(bearing), v / V_MAX,
                 w / W_MAX]
-        return np.clip(np.concatenate([head, scan]), -2.0, 2.0).astype(np.float32)
+        vector = np.clip(np.concatenate([head, scan]), -2.0, 2.0).astype(np.float32)
+        return {**obs, POLICY: vector} if self.keep else vector
+
+
+class VecPolicyObservation(VecEnvWrapper):
+    """The ``POLICY`` entry of a vector env of ``PolicyObservation(keep=True)`` sub-envs, also in
+    ``info["terminal_observation"]``."""
+
+    def __init__(self, venv: VecEnv) -> None:
+        super().__init__(venv, observation_space=venv.observation_space[POLICY])
+
+    def reset(self) -> np.ndarray:
+        return self.venv.reset()[POLICY]
+
+    def step_wait(self):
+        obs, rewards, dones, infos = self.venv.step_wait()
+        for info in infos:
+            if "terminal_observation" in info:
+                info["terminal_observation"] = info["terminal_observation"][POLICY]
+        return obs[POLICY], rewards, dones, infos
+
+
+class VecCostPenalty(VecEnvWrapper):
+    """PPO-Lag's reward: reward - ``lam`` * ``info["cost"]`` per sub-env step; :meth:`update`
+    moves ``lam`` toward the cost limit after a rollout (module docstring)."""
+
+    def __init__(self, venv: VecEnv, cost_limit: float, lambda_lr: float, lam: float) -> None:
+        super().__init__(venv)
+        self.cost_limit, self.lambda_lr, self.lam = cost_limit, lambda_lr, lam
+
+    def reset(self):
+        return self.venv.reset()
+
+    def step_wait(self):
+        obs, rewards, dones, infos = self.venv.step_wait()
+        cost = np.array([info.get("cost", 0.0) for info in infos])
+        return obs, (rewards - self.lam * cost).astype(rewards.dtype), dones, infos
+
+    def update(self, episode_costs: list[float]) -> float:
+        """lambda <- max(0, lambda + lr * (mean(``episode_costs``) - limit)), unchanged when
+        no episode ended; returns it."""
+        if episode_costs:
+            self.lam = max(0.0, self.lam + self.lambda_lr * (np.mean(episode_costs)
+                                                             - self.cost_limit))
+        return self.lam
 
 
 @dataclass(frozen=True)
@@ -110,6 +171,32 @@ class RLConfig:
     batch_size: int = 64
     checkpoint_every: int = 1024
     eval_episodes: int = 10
+    envs: int = 1  # sub-envs of the vector env; a rollout is n_steps * envs steps
+    batched: bool = False  # one vector shield (one model call per step) over the sub-envs
+    lagrangian: bool = False  # PPO-Lag (module docstring)
+    cost_limit: float = 0.0  # PPO-Lag: target mean cost (collisions + falls) per episode
+    lambda_lr: float = 0.05  # PPO-Lag: the multiplier's step per unit of excess cost
+
+
+def run_name(cfg: RLConfig) -> str:
+    """The run's folder under ``cfg.out``: the shield, with ``-lagrangian`` for PPO-Lag."""
+    return f"{cfg.shield}-lagrangian" if cfg.lagrangian else cfg.shield
+
+
+def make_task_env(cfg: RLConfig, split: str = "train") -> gym.Env:
+    """The unshielded goal-reaching env of ``cfg`` (camera and depth observations, episodes of
+    ``max_episode_steps``), on ``cfg.buildings`` or else the ``split`` buildings of the default
+    data sets."""
+    buildings = list(cfg.buildings) if cfg.buildings else split_buildings(split)
+    return gym.make(SCENARIOS[cfg.scenario], buildings=buildings, depth=True,
+                    goal_distance=tuple(cfg.goal_distance),
+                    max_episode_steps=cfg.max_episode_steps)
+
+
+def shield_kwargs(cfg: RLConfig, seed_offset: int = 0) -> dict[str, Any]:
+    """The keyword arguments of ``cfg``'s shield."""
+    return {"mode": cfg.mode, "intervention_penalty": cfg.intervention_penalty,
+            "seed": cfg.seed + seed_offset, **({} if cfg.p_min is None else {"p_min": cfg.p_min})}
 
 
 def make_rl_env(cfg: RLConfig, split: str = "train", seed_offset: int = 0) -> gym.Env:
@@ -117,23 +204,34 @@ def make_rl_env(cfg: RLConfig, split: str = "train", seed_offset: int = 0) -> gy
     ``cfg.buildings`` or else the ``split`` buildings of the default data sets."""
     from vunet_gym.shields import make_shield
 
-    buildings = list(cfg.buildings) if cfg.buildings else split_buildings(split)
-    env = gym.make(SCENARIOS[cfg.scenario], buildings=buildings, depth=True,
-                   goal_distance=tuple(cfg.goal_distance),
-                   max_episode_steps=cfg.max_episode_steps)
-    kwargs = {} if cfg.shield == "none" else {
-        "mode": cfg.mode, "intervention_penalty": cfg.intervention_penalty,
-        "seed": cfg.seed + seed_offset, **({} if cfg.p_min is None else {"p_min": cfg.p_min})}
-    return PolicyObservation(make_shield(cfg.shield, env, **kwargs))
+    kwargs = {} if cfg.shield == "none" else shield_kwargs(cfg, seed_offset)
+    return PolicyObservation(make_shield(cfg.shield, make_task_env(cfg, split), **kwargs))
+
+
+def make_training_venv(cfg: RLConfig) -> VecEnv:
+    """The vector env PPO trains on: ``cfg.envs`` sub-envs shielded one by one or (``batched``)
+    by one ``VecShield`` (module docstring)."""
+    if not cfg.batched:
+        return DummyVecEnv([partial(make_rl_env, cfg)] * cfg.envs)
+    if cfg.shield == "none":
+        raise ValueError("batched needs a shield (--shield), got 'none'")
+    from vunet_gym.shields.vector import VecShield
+
+    sub_envs = DummyVecEnv([lambda: PolicyObservation(make_task_env(cfg), keep=True)] * cfg.envs)
+    return VecPolicyObservation(VecShield(sub_envs, cfg.shield, **shield_kwargs(cfg)))
 
 
 class EpisodeLogger(BaseCallback):
-    """Appends one row per finished episode (return, success, cost, interventions) to ``rows``
-    and keeps the cumulative cost in ``self.cumulative``."""
+    """Appends one row per finished episode (return, success, cost, interventions, lambda) to
+    ``rows`` and keeps the cumulative cost in ``self.cumulative``; after each rollout updates
+    PPO-Lag's ``penalty`` (if any) from the episodes that ended in it and records their means
+    and lambda for TensorBoard."""
 
-    def __init__(self, rows: list[dict[str, Any]], cumulative: float) -> None:
+    def __init__(self, rows: list[dict[str, Any]], cumulative: float,
+                 penalty: VecCostPenalty | None = None) -> None:
         super().__init__()
-        self.rows, self.cumulative = rows, cumulative
+        self.rows, self.cumulative, self.penalty = rows, cumulative, penalty
+        self._first = len(rows)
 
     def _on_training_start(self) -> None:
         n = self.training_env.num_envs
@@ -157,9 +255,21 @@ class EpisodeLogger(BaseCallback):
                                   "cost": float(self._cost[i]),
                                   "cumulative_cost": float(self.cumulative),
                                   "interventions": int(self._int[i]),
-                                  "failures": int(self._fail[i])})
+                                  "failures": int(self._fail[i]),
+                                  "lambda": self.penalty.lam if self.penalty else 0.0})
                 self._ret[i] = self._len[i] = self._cost[i] = self._int[i] = self._fail[i] = 0
         return True
+
+    def _on_rollout_start(self) -> None:
+        self._first = len(self.rows)
+
+    def _on_rollout_end(self) -> None:
+        ended = self.rows[self._first:]
+        if self.penalty is not None:
+            self.logger.record("safety/lambda", self.penalty.update([r["cost"] for r in ended]))
+        self.logger.record("episodes/cumulative_cost", self.cumulative)
+        for key in ("return", "success", "cost", "interventions") if ended else ():
+            self.logger.record(f"episodes/{key}", float(np.mean([r[key] for r in ended])))
 
 
 class Progress(BaseCallback):
@@ -180,28 +290,39 @@ class Progress(BaseCallback):
         self.bar.close()
 
 
-class Call(BaseCallback):
-    """Calls ``fn()`` whenever it is triggered (use under ``EveryNTimesteps``)."""
+class Checkpoints(BaseCallback):
+    """Calls ``save()`` at the first rollout start (after PPO's update on the rollouts before)
+    past each multiple of ``every`` timesteps."""
 
-    def __init__(self, fn: Callable[[], None]) -> None:
+    def __init__(self, every: int, save) -> None:
         super().__init__()
-        self.fn = fn
+        self.every, self.save = every, save
+
+    def _on_training_start(self) -> None:
+        self._last = self.num_timesteps // self.every
+
+    def _on_rollout_start(self) -> None:
+        if self.num_timesteps // self.every > self._last:
+            self._last = self.num_timesteps // self.every
+            self.save()
 
     def _on_step(self) -> bool:
-        self.fn()
         return True
 
 
+RESUMABLE = ("steps", "eval_episodes", "batched")
+"""What may change on resume (``batched`` makes the same decisions)."""
+
+
 def _run_key(config: dict[str, Any]) -> str:
-    """What must match to resume a run: the config less ``steps`` and ``eval_episodes``."""
-    return json.dumps({k: v for k, v in config.items() if k not in ("steps", "eval_episodes")},
-                      sort_keys=True)
+    """What must match to resume a run: the config less ``RESUMABLE``."""
+    return json.dumps({k: v for k, v in config.items() if k not in RESUMABLE}, sort_keys=True)
 
 
 def _write_csv(path: str, rows: list[dict[str, Any]]) -> None:
     buf = io.StringIO()
     fields = ["timesteps", "episode", "return", "length", "success", "cost", "cumulative_cost",
-              "interventions", "failures"]
+              "interventions", "failures", "lambda"]
     writer = csv.DictWriter(buf, fieldnames=fields)
     writer.writeheader()
     writer.writerows(rows)
@@ -271,53 +392,66 @@ def evaluate_policy(model, cfg: RLConfig, episodes: int) -> dict[str, float]:
 
 
 def train_rl(cfg: RLConfig, progress: bool = True) -> dict[str, Any]:
-    """Train (or resume) one PPO run; returns its summary (also ``OUT/<shield>/summary.json``)."""
+    """Train (or resume) one PPO run; returns its summary (also ``OUT/<run>/summary.json``)."""
     if cfg.scenario not in SCENARIOS:
         raise ValueError(f"scenario must be one of {tuple(SCENARIOS)}, got {cfg.scenario!r}")
-    run_dir = os.path.join(cfg.out, cfg.shield)
+    if cfg.envs < 1:
+        raise ValueError(f"envs must be >= 1, got {cfg.envs}")
+    run_dir = os.path.join(cfg.out, run_name(cfg))
     os.makedirs(run_dir, exist_ok=True)
     rows: list[dict[str, Any]] = []
     cumulative = 0.0
     checkpoint_found = load_checkpoint(run_dir)
-    venv = DummyVecEnv([lambda: make_rl_env(cfg)])
+    venv = make_training_venv(cfg)
+    penalty = None
+    if cfg.lagrangian:
+        venv = penalty = VecCostPenalty(venv, cfg.cost_limit, cfg.lambda_lr, lam=0.0)
     venv.seed(cfg.seed)
+    tensorboard = os.path.join(run_dir, "tb")
     if checkpoint_found is not None:
         state, model_path = checkpoint_found
-        if _run_key(state["config"]) != _run_key(asdict(cfg)):
+        made = {**asdict(RLConfig()), **state["config"]}  # options added since take defaults
+        if _run_key(made) != _run_key(asdict(cfg)):
             raise ValueError(f"{run_dir} holds a run made with {state['config']}: use another "
-                             "--out (only --steps and --eval-episodes may change on resume)")
+                             f"--out (only {', '.join(RESUMABLE)} may change on resume)")
         rows, cumulative = state["rows"], state["cumulative_cost"]
-        model = PPO.load(model_path, env=venv, device="cpu")
+        for row in rows:
+            row.setdefault("lambda", 0.0)  # rows logged before PPO-Lag existed
+        if penalty is not None:
+            penalty.lam = state["lambda"]
+        model = PPO.load(model_path, env=venv, device="cpu", tensorboard_log=tensorboard)
     else:
         torch.manual_seed(cfg.seed)
         model = PPO("MlpPolicy", venv, n_steps=cfg.n_steps, batch_size=cfg.batch_size,
-                    seed=cfg.seed, device="cpu", verbose=0)
-    logger = EpisodeLogger(rows, cumulative)
+                    seed=cfg.seed, device="cpu", verbose=0, tensorboard_log=tensorboard)
+    logger = EpisodeLogger(rows, cumulative, penalty)
 
     def checkpoint() -> None:
         save_checkpoint(model, run_dir, {"config": asdict(cfg),
                                          "timesteps": model.num_timesteps, "rows": rows,
-                                         "cumulative_cost": logger.cumulative})
+                                         "cumulative_cost": logger.cumulative,
+                                         "lambda": penalty.lam if penalty else 0.0})
         _write_csv(os.path.join(run_dir, "log.csv"), rows)
 
     start, done_before = time.perf_counter(), model.num_timesteps
     remaining = cfg.steps - model.num_timesteps
     try:
         if remaining > 0:
-            callbacks = [logger, EveryNTimesteps(cfg.checkpoint_every, Call(checkpoint))]
+            callbacks = [logger, Checkpoints(cfg.checkpoint_every, checkpoint)]
             if progress:
                 callbacks.append(Progress(cfg.steps, model.num_timesteps, logger,
-                                          f"PPO {cfg.shield}"))
-            model.learn(remaining, callback=CallbackList(callbacks), reset_num_timesteps=False)
+                                          f"PPO {run_name(cfg)}"))
+            model.learn(remaining, callback=CallbackList(callbacks), reset_num_timesteps=False,
+                        tb_log_name="ppo")
         seconds = time.perf_counter() - start
         checkpoint()
     finally:
         venv.close()
     recent = rows[-max(len(rows) // 5, 1):]
     summary = {
-        "shield": cfg.shield, "scenario": cfg.scenario, "seed": cfg.seed,
+        "shield": cfg.shield, "run": run_name(cfg), "scenario": cfg.scenario, "seed": cfg.seed,
         "timesteps": int(model.num_timesteps), "episodes": len(rows),
-        "cumulative_cost": logger.cumulative,
+        "cumulative_cost": logger.cumulative, "lambda": penalty.lam if penalty else 0.0,
         "training_success_rate_last_20pct": float(np.mean([r["success"] for r in recent]))
         if rows else 0.0,
         "steps_per_s": (model.num_timesteps - done_before) / seconds if seconds > 0 else None,
