@@ -76,14 +76,18 @@ def _train_rl(args: argparse.Namespace) -> None:
     cfg = RLConfig(shield=args.shield, steps=args.steps, out=args.out, seed=args.seed,
                    scenario=args.scenario, mode=args.mode, p_min=args.p_min,
                    intervention_penalty=args.intervention_penalty,
-                   eval_episodes=args.eval_episodes)
+                   eval_episodes=args.eval_episodes, envs=args.envs, batched=args.batched,
+                   lagrangian=args.lagrangian, cost_limit=args.cost_limit,
+                   lambda_lr=args.lambda_lr)
     s = train_rl(cfg)
-    print(f"PPO with shield {s['shield']}: {s['timesteps']} steps ({s['steps_per_s']:.1f} "
+    lag = f", lambda {s['lambda']:.3g}" if args.lagrangian else ""
+    print(f"PPO{'-Lag' if args.lagrangian else ''} with shield {s['shield']}{lag}: "
+          f"{s['timesteps']} steps ({s['steps_per_s']:.1f} "
           f"steps/s), {s['episodes']} episodes, {s['cumulative_cost']:.0f} collisions + falls "
           f"during training; success {s['training_success_rate_last_20pct']:.0%} (last 20 % of "
           f"training), {s['eval']['success_rate']:.0%} on {s['eval']['episodes']} held-out "
           f"episodes")
-    print(f"log: {args.out}/{s['shield']}/log.csv; comparison: {args.out}/train_rl.md and "
+    print(f"log: {args.out}/{s['run']}/log.csv; comparison: {args.out}/train_rl.md and "
           f"{args.out}/train_rl.png")
 
 
@@ -160,11 +164,24 @@ def add_shield_commands(sub: argparse._SubParsersAction) -> None:
     rl.add_argument("--shield", choices=SHIELD_CHOICES, default="none",
                     help="shield in the loop (default: none)")
     rl.add_argument("--steps", type=int, default=8000,
-                    help="environment steps of 1/3 s, rounded up to whole PPO rollouts of 512 "
-                    "(default: 8000)")
+                    help="environment steps of 1/3 s over all sub-envs, rounded up to whole PPO "
+                    "rollouts of 512 per sub-env (default: 8000)")
+    rl.add_argument("--envs", type=int, default=1,
+                    help="sub-envs stepped together, in this process (default: 1)")
+    rl.add_argument("--batched", action="store_true",
+                    help="one vector shield over the sub-envs: the floor shield scores them all "
+                    "in one FloorNet call per step, with the per-env shield's decisions")
+    rl.add_argument("--lagrangian", action="store_true",
+                    help="PPO-Lag: reward - lambda * cost (collisions + falls), lambda <- max(0, "
+                    "lambda + LAMBDA_LR * (mean episode cost - COST_LIMIT)) after each rollout; "
+                    "the run goes in OUT/<shield>-lagrangian/")
+    rl.add_argument("--cost-limit", type=float, default=0.0,
+                    help="PPO-Lag: target mean cost per episode (default: 0)")
+    rl.add_argument("--lambda-lr", type=float, default=0.05,
+                    help="PPO-Lag: lambda's step per unit of excess episode cost (default: 0.05)")
     rl.add_argument("--out", default="out/rl",
-                    help="runs go in OUT/<shield>/ (default: out/rl). A rerun resumes from "
-                    "OUT/<shield>/state.json and the model-<steps>.zip it names; SB3's "
+                    help="runs go in OUT/<run>/ (default: out/rl). A rerun resumes from "
+                    "OUT/<run>/state.json and the model-<steps>.zip it names; SB3's "
                     "PPO.load unpickles that file, so point --out only at runs of your own: a "
                     "model whose SHA-256 is not the one state.json records is refused")
     rl.add_argument("--seed", type=int, default=0, help="seed (default: 0)")

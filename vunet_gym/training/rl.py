@@ -397,6 +397,9 @@ def train_rl(cfg: RLConfig, progress: bool = True) -> dict[str, Any]:
         raise ValueError(f"scenario must be one of {tuple(SCENARIOS)}, got {cfg.scenario!r}")
     if cfg.envs < 1:
         raise ValueError(f"envs must be >= 1, got {cfg.envs}")
+    if cfg.cost_limit < 0.0 or cfg.lambda_lr < 0.0:
+        raise ValueError(f"cost_limit and lambda_lr must be >= 0, got {cfg.cost_limit}, "
+                         f"{cfg.lambda_lr}")
     run_dir = os.path.join(cfg.out, run_name(cfg))
     os.makedirs(run_dir, exist_ok=True)
     rows: list[dict[str, Any]] = []
