@@ -1,6 +1,8 @@
 """``VecShield``: one batched FloorNet call per vector step, the per-env shield's decisions, the
 fail safe per sub-env, and sub-envs in worker processes."""
 
+import json
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -125,3 +127,14 @@ def test_subprocess_sub_envs_with_the_model_in_this_process(net):
 def test_privileged_shields_are_refused():
     with pytest.raises(ValueError, match="oracle"):
         VecShield(DummyVecEnv([make_env]), "oracle")
+
+
+def test_bench_rl_keys_on_a_tiny_run(net):
+    from vunet_gym.bench.rl import bench_rl, format_bench_rl
+
+    result = json.loads(json.dumps(bench_rl(envs=2, steps=3, floornet=net)))
+    for key in ("envs", "unshielded_steps_per_s", "shielded_steps_per_s", "batched_steps_per_s",
+                "cpu", "isa", "threads"):
+        assert key in result
+    assert result["envs"] == 2 and result["batched_steps_per_s"] > 0
+    assert "batched shield" in format_bench_rl(result)

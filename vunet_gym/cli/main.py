@@ -100,6 +100,11 @@ def _evaluate(args: argparse.Namespace) -> None:
 
 
 def _bench(args: argparse.Namespace) -> None:
+    if args.what == "rl":
+        from vunet_gym.bench.rl import bench_rl, format_bench_rl
+
+        result = bench_rl(envs=args.envs, steps=args.steps)
+        print(json.dumps(result) if args.json else format_bench_rl(result))
     if args.what == "shield":
         from vunet_gym.bench.shield import bench_shield, format_bench_shield
 
@@ -259,12 +264,17 @@ def build_parser() -> argparse.ArgumentParser:
     stats.set_defaults(func=_data_stats)
 
     bench = sub.add_parser("bench", help="benchmarks that print their figures")
-    bench.add_argument("what", choices=["world", "data", "shield"],
-                       help="world: camera frame time and step rate; data: generation rate; "
+    bench.add_argument("what", choices=["world", "data", "shield", "rl"],
+                       help="rl: train-rl's env-steps/s over --envs sub-envs unshielded, with a "
+                       "floor shield per sub-env and with one batched vector shield; "
+                       "world: camera frame time and step rate; data: generation rate; "
                        "shield: one shield decision's latency")
     bench.add_argument("--episodes", type=int, default=4,
                        help="data: gs2 episodes per worker count (default: 4)")
     bench.add_argument("--frames", type=int, default=60, help="frames to time (default: 60)")
+    bench.add_argument("--envs", type=int, default=8, help="rl: sub-envs (default: 8)")
+    bench.add_argument("--steps", type=int, default=30,
+                       help="rl: vector steps per configuration, the first untimed (default: 30)")
     bench.add_argument("--people", type=int, default=5, help="walking people (default: 5)")
     bench.add_argument("--profile", type=int, default=0,
                        help="shield: also profile N multi-path decisions and list the ops that "
