@@ -1,10 +1,12 @@
-"""``VecShield``: one shield over a Stable-Baselines3 ``VecEnv``, one batched net call per step.
+"""One shield over a vector env, one batched net call per step: ``VecShield`` for a
+Stable-Baselines3 ``VecEnv``, ``VectorShield`` for a Gymnasium ``VectorEnv``.
 
-The sub-envs (in this process or in ``SubprocVecEnv`` workers) are plain, unshielded envs; the
-wrapper holds one decider per sub-env, the registry's shield built on a :class:`_Replay` (an env
-with the sub-env's spaces that only replays what the vector env returned), so every decision,
-``info["shield"]``, ``info["cost"]``, the intervention penalty, the stop count and the fail safe
-are :class:`~vunet_gym.shields.base.Shield`'s own (``assess`` before the step, ``apply`` after).
+The sub-envs (in this process or in ``SubprocVecEnv`` / ``AsyncVectorEnv`` workers) are plain,
+unshielded envs; the wrapper holds one decider per sub-env (``Deciders``), the registry's
+shield built on a :class:`_Replay` (an env with the sub-env's spaces that only replays what the
+vector env returned), so every decision, ``info["shield"]``, ``info["cost"]``, the intervention
+penalty, the stop count and the fail safe are :class:`~vunet_gym.shields.base.Shield`'s own
+(``assess`` before the step, ``apply`` after).
 
 For :class:`~vunet_gym.shields.floor_shield.FloorShield` the model lives once, in this process:
 each step stacks every sub-env's ``prev_image``, ``image`` and ``twist`` into one
@@ -15,7 +17,9 @@ sub-env whose frame fails; NaN maps of one sub-env stop that sub-env only. Other
 per sub-env (their nets once per decider); the privileged oracle reads the sub-env's simulator
 and is refused (wrap each sub-env in it instead).
 
-Gymnasium vector envs (next-step autoreset, dict-of-arrays infos) are not supported.
+Gymnasium vector envs: next-step autoreset only (their default): on the step that resets a
+sub-env its action is ignored, so it is not assessed and its info has no "shield" entry, as
+with a shield inside each sub-env.
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from gymnasium.vector import AutoresetMode, VectorEnv, VectorWrapper
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
 from vunet_gym.shields.base import BUGS, PREDICTION_ERRORS, Shield
@@ -60,36 +65,98 @@ class _BatchSlot:
         return self.net.future(prev, cur, twist) if self.maps is None else self.maps
 
 
-class VecShield(VecEnvWrapper):
-    """The shield ``shield`` (a registry name) over every sub-env of ``venv`` (module docstring).
+class Deciders:
+    """One ``shield`` decider per sub-env on a :class:`_Replay`, and the batched scoring.
 
     Args:
-        venv: an SB3 ``VecEnv`` of unshielded envs with the shield's Dict observations.
+        n: sub-envs.
+        observation_space, action_space: one sub-env's.
         shield: a name in ``vunet_gym.shields.SHIELDS`` but the privileged "oracle".
         shield_kwargs: the shield's keyword arguments, the same for every sub-env (e.g. ``mode``,
             ``p_min``, ``floornet``: without one, FloorShield's shipped net is loaded once).
     """
 
-    def __init__(self, venv: VecEnv, shield: str = "floor", **shield_kwargs: Any) -> None:
+    def __init__(self, n: int, observation_space: gym.Space, action_space: gym.Space,
+                 shield: str, **shield_kwargs: Any) -> None:
         if shield not in SHIELDS or shield in PRIVILEGED:
             raise ValueError(f"shield must be one of "
                              f"{tuple(s for s in SHIELDS if s not in PRIVILEGED)} (the oracle "
                              f"reads each sub-env's simulator: wrap the sub-envs in it), got "
                              f"{shield!r}")
-        super().__init__(venv)
         make = SHIELDS[shield]
-        self.replays = [_Replay(venv.observation_space, venv.action_space)
-                        for _ in range(venv.num_envs)]
+        self.replays = [_Replay(observation_space, action_space) for _ in range(n)]
         first = make(self.replays[0], **shield_kwargs)
         self.net = first.floornet if isinstance(first, FloorShield) else None
         self.slots = [_BatchSlot(self.net) for _ in self.replays] if self.net is not None else []
-        self.deciders: list[Shield] = (
+        self.shields: list[Shield] = (
             [make(r, **{**shield_kwargs, "floornet": s})
              for r, s in zip(self.replays, self.slots, strict=True)]
             if self.slots else [first] + [make(r, **shield_kwargs) for r in self.replays[1:]])
-        self._obs: list[dict[str, np.ndarray]] = []
+        self.obs: list[dict[str, np.ndarray] | None] = [None] * n
+
+    def reset(self, i: int, obs: dict[str, np.ndarray], info: dict, seed: int | None = None):
+        """Sub-env ``i`` has reset (seeded with ``seed``) to ``obs``."""
+        self.replays[i].result = (obs, info)
+        self.shields[i].reset(seed=seed)
+        self.obs[i] = obs
+
+    def assess(self, actions: np.ndarray, which: list[int]) -> dict[int, dict[str, Any]]:
+        """Verdicts (``Shield.assess``) of sub-envs ``which`` on their ``actions`` (N, 2)
+        [v m/s, omega rad/s], FloorShield's maps from one batched call."""
+        if any(self.obs[i] is None for i in which):
+            raise RuntimeError("call reset() before step()")
+        self._batch_maps(which)
+        try:
+            return {i: self.shields[i].assess(actions[i]) for i in which}
+        finally:
+            for slot in self.slots:
+                slot.maps = None
+
+    def apply(self, i: int, verdict: dict[str, Any], obs: dict[str, np.ndarray], reward: float,
+              terminated: bool, truncated: bool, info: dict) -> tuple[float, dict]:
+        """``Shield.apply``'s reward and info for sub-env ``i``, whose step on
+        ``verdict["executed"]`` returned ``obs`` (its terminal one on an episode's end),
+        ``reward``, ``terminated``, ``truncated`` and ``info``."""
+        self.replays[i].result = (obs, reward, terminated, truncated, info)
+        _, reward, _, _, info = self.shields[i].apply(verdict)
+        self.obs[i] = obs
+        return reward, info
+
+    def _batch_maps(self, which: list[int]) -> None:
+        """One ``future`` call over sub-envs ``which``'s frames into their slots (FloorShield
+        only); after a prediction error the slots stay empty and each sub-env calls alone."""
+        if not self.slots or not which:
+            return
+        try:
+            maps = np.asarray(self.net.future(*(np.stack([self.obs[i][k] for i in which])
+                                                for k in ("prev_image", "image", "twist"))))
+        except BUGS:
+            raise
+        except PREDICTION_ERRORS:
+            return
+        if maps.ndim and len(maps) == len(which):
+            for j, i in enumerate(which):
+                self.slots[i].maps = maps[j:j + 1]
+
+
+def split(obs: dict[str, np.ndarray], n: int) -> list[dict[str, np.ndarray]]:
+    """Per sub-env observations of a vector env's Dict observation (arrays (n, ...))."""
+    if not isinstance(obs, dict):
+        raise ValueError(f"a vector shield needs Dict observations, got {type(obs).__name__}")
+    return [{k: v[i] for k, v in obs.items()} for i in range(n)]
+
+
+class VecShield(VecEnvWrapper):
+    """The shield ``shield`` (a registry name) over every sub-env of the SB3 ``venv`` of
+    unshielded envs (module docstring); ``shield_kwargs`` as for :class:`Deciders`."""
+
+    def __init__(self, venv: VecEnv, shield: str = "floor", **shield_kwargs: Any) -> None:
+        self.deciders = Deciders(venv.num_envs, venv.observation_space, venv.action_space,
+                                 shield, **shield_kwargs)
+        super().__init__(venv)
+        self.net = self.deciders.net
         self._seeds: list[int | None] = [None] * venv.num_envs
-        self._verdicts: list[dict[str, Any]] = []
+        self._verdicts: dict[int, dict[str, Any]] = {}
 
     def seed(self, seed: int | None = None):
         """Seed the sub-envs (``seed + i``) and, at the next reset, each decider with its
@@ -99,57 +166,77 @@ class VecShield(VecEnvWrapper):
 
     def reset(self):
         obs = self.venv.reset()
-        self._obs = self._split(obs)
-        for i, decider in enumerate(self.deciders):
-            self.replays[i].result = (self._obs[i], self.venv.reset_infos[i])
-            decider.reset(seed=self._seeds[i])
+        for i, o in enumerate(split(obs, self.num_envs)):
+            self.deciders.reset(i, o, self.venv.reset_infos[i], self._seeds[i])
         self._seeds = [None] * self.num_envs
         return obs
 
     def step_async(self, actions: np.ndarray) -> None:
         """Decide for every sub-env (``actions`` (N, 2) [v m/s, omega rad/s]), then step the
         sub-envs with the executed actions."""
-        if not self._obs:
-            raise RuntimeError("call reset() before step()")
-        self._batch_maps()
-        try:
-            self._verdicts = [d.assess(a) for d, a in zip(self.deciders, actions, strict=True)]
-        finally:
-            for slot in self.slots:
-                slot.maps = None
-        self.venv.step_async(np.stack([v["executed"] for v in self._verdicts]))
+        self._verdicts = self.deciders.assess(actions, list(range(self.num_envs)))
+        self.venv.step_async(np.stack([v["executed"] for v in self._verdicts.values()]))
 
     def step_wait(self):
         obs, rewards, dones, infos = self.venv.step_wait()
         rewards, infos = np.array(rewards), list(infos)
-        self._obs = self._split(obs)
-        for i, (decider, verdict) in enumerate(zip(self.deciders, self._verdicts, strict=True)):
-            last = infos[i]["terminal_observation"] if dones[i] else self._obs[i]
-            self.replays[i].result = (last, rewards[i], bool(dones[i]), False, infos[i])
-            _, rewards[i], _, _, infos[i] = decider.apply(verdict)
+        for i, o in enumerate(split(obs, self.num_envs)):
+            last = infos[i]["terminal_observation"] if dones[i] else o
+            rewards[i], infos[i] = self.deciders.apply(i, self._verdicts[i], last, rewards[i],
+                                                       bool(dones[i]), False, infos[i])
             if dones[i]:  # the sub-env has reset itself (SB3's autoreset)
-                self.replays[i].result = (self._obs[i], self.venv.reset_infos[i])
-                decider.reset()
+                self.deciders.reset(i, o, self.venv.reset_infos[i])
         return obs, rewards, dones, infos
 
-    def _batch_maps(self) -> None:
-        """One ``future`` call over every sub-env's frames into the slots (FloorShield only);
-        after a prediction error the slots stay empty and each sub-env calls alone."""
-        if not self.slots:
-            return
-        try:
-            maps = np.asarray(self.net.future(*(np.stack([o[k] for o in self._obs])
-                                                for k in ("prev_image", "image", "twist"))))
-        except BUGS:
-            raise
-        except PREDICTION_ERRORS:
-            return
-        if maps.ndim and len(maps) == self.num_envs:
-            for i, slot in enumerate(self.slots):
-                slot.maps = maps[i:i + 1]
 
-    def _split(self, obs: dict[str, np.ndarray]) -> list[dict[str, np.ndarray]]:
-        """Per sub-env observations of the vector env's Dict observation (arrays (N, ...))."""
-        if not isinstance(obs, dict):
-            raise ValueError(f"VecShield needs Dict observations, got {type(obs).__name__}")
-        return [{k: v[i] for k, v in obs.items()} for i in range(self.num_envs)]
+class VectorShield(VectorWrapper):
+    """The shield ``shield`` (a registry name) over every sub-env of the Gymnasium ``env``
+    (next-step autoreset, module docstring); ``shield_kwargs`` as for :class:`Deciders`."""
+
+    def __init__(self, env: VectorEnv, shield: str = "floor", **shield_kwargs: Any) -> None:
+        mode = env.metadata.get("autoreset_mode", AutoresetMode.NEXT_STEP)
+        if mode != AutoresetMode.NEXT_STEP:
+            raise ValueError(f"VectorShield needs a vector env with next-step autoreset, got "
+                             f"{mode}")
+        super().__init__(env)
+        self.deciders = Deciders(env.num_envs, env.single_observation_space,
+                                 env.single_action_space, shield, **shield_kwargs)
+        self.net = self.deciders.net
+        self._resetting = np.zeros(env.num_envs, bool)
+
+    def reset(self, *, seed: int | list[int | None] | None = None, options: dict | None = None):
+        obs, infos = self.env.reset(seed=seed, options=options)
+        seeds = [seed + i if isinstance(seed, int) else None for i in range(self.num_envs)] \
+            if seed is None or isinstance(seed, int) else list(seed)
+        for i, o in enumerate(split(obs, self.num_envs)):
+            self.deciders.reset(i, o, item(infos, i), seeds[i])
+        self._resetting[:] = False
+        return obs, infos
+
+    def step(self, actions: np.ndarray):
+        """Decide for the sub-envs not resetting this step (``actions`` (N, 2) [v m/s,
+        omega rad/s]), step all with the executed actions; per sub-env info as a shield's."""
+        actions = np.array(actions, np.float32)
+        stepping = [i for i in range(self.num_envs) if not self._resetting[i]]
+        verdicts = self.deciders.assess(actions, stepping)
+        for i, verdict in verdicts.items():
+            actions[i] = verdict["executed"]
+        obs, rewards, terminated, truncated, infos = self.env.step(actions)
+        rewards, shielded = np.array(rewards), {}
+        for i, o in enumerate(split(obs, self.num_envs)):
+            info = item(infos, i)
+            if i in verdicts:
+                rewards[i], info = self.deciders.apply(i, verdicts[i], o, rewards[i],
+                                                       bool(terminated[i]), bool(truncated[i]),
+                                                       info)
+            else:
+                self.deciders.reset(i, o, info)
+            shielded = self._add_info(shielded, info, i)
+        self._resetting = np.logical_or(terminated, truncated)
+        return obs, rewards, terminated, truncated, shielded
+
+
+def item(infos: dict[str, Any], i: int) -> dict[str, Any]:
+    """Sub-env ``i``'s info of a Gymnasium vector env's infos (dict of arrays, ``_key`` masks)."""
+    return {k: item(v, i) if isinstance(v, dict) else v[i] for k, v in infos.items()
+            if not k.startswith("_") and infos[f"_{k}"][i]}

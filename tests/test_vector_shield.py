@@ -13,7 +13,7 @@ import vunet_gym  # noqa: F401  (registers the ids)
 from vunet_gym import FloorNet
 from vunet_gym.models.floornet import FloorNetModel
 from vunet_gym.shields.floor_shield import FloorShield
-from vunet_gym.shields.vector import VecShield
+from vunet_gym.shields.vector import VecShield, VectorShield
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
@@ -96,6 +96,40 @@ def test_batched_decisions_are_the_per_env_shields(net):
     assert any(d for step in batched for *_, d, _ in step)  # and episode ends
 
 
+def gymnasium_rollout(venv, steps: int = 14) -> list[dict]:
+    """Seeded reset, then ``steps`` steps of a Gymnasium vector env: per step the rewards and
+    the shield infos (arrays over sub-envs, "_" masks; none when every sub-env resets)."""
+    venv.reset(seed=0)
+    out = []
+    for a in actions(steps, venv.num_envs):
+        _, rewards, _, _, infos = venv.step(a)
+        shield = infos.get("shield", {})
+        out.append({"reward": rewards, "mask": infos.get("_shield", np.zeros(len(a), bool)),
+                    **{k: shield.get(k, ()) for k in ("executed", "source", "probabilities")}})
+    venv.close()
+    return out
+
+
+def test_gymnasium_vector_shield_decides_as_a_shield_per_sub_env(net):
+    """Also through next-step autoresets: the resetting sub-env is not assessed."""
+    per_env = gymnasium_rollout(gym.vector.SyncVectorEnv(
+        [lambda: FloorShield(make_env(), floornet=net, p_min=P_MIN)] * 2))
+    counting = CountingNet(net)
+    batched = gymnasium_rollout(VectorShield(gym.vector.SyncVectorEnv([make_env] * 2), "floor",
+                                             floornet=counting, p_min=P_MIN))
+    for a, b in zip(per_env, batched, strict=True):
+        np.testing.assert_array_equal(a["mask"], b["mask"])
+        np.testing.assert_array_equal(np.array(list(a["executed"])),
+                                      np.array(list(b["executed"])))
+        np.testing.assert_allclose(np.array(list(a["probabilities"]), float),
+                                   np.array(list(b["probabilities"]), float), atol=1e-5)
+        assert list(a["source"]) == list(b["source"])
+        np.testing.assert_array_equal(a["reward"], b["reward"])
+    assert len({src for s in batched for src in s["source"]}) >= 3
+    assessed = [int(s["mask"].sum()) for s in batched]  # one call per step with any to assess
+    assert min(assessed) < 2 and counting.batches == [n for n in assessed if n]
+
+
 @pytest.mark.parametrize("fail", ["raise", "nan"])
 def test_one_sub_envs_bad_frame_stops_that_sub_env_only(net, fail):
     probe = make_env()
@@ -124,9 +158,13 @@ def test_subprocess_sub_envs_with_the_model_in_this_process(net):
     assert all(len(s) == 2 and s[0][1] and s[1][1] for s in steps)
 
 
-def test_privileged_shields_are_refused():
+def test_privileged_shields_and_same_step_autoreset_are_refused():
     with pytest.raises(ValueError, match="oracle"):
         VecShield(DummyVecEnv([make_env]), "oracle")
+    venv = gym.vector.SyncVectorEnv([make_env], autoreset_mode=gym.vector.AutoresetMode.SAME_STEP)
+    with pytest.raises(ValueError, match="next-step autoreset"):
+        VectorShield(venv, "depth")
+    venv.close()
 
 
 def test_bench_rl_keys_on_a_tiny_run(net):
