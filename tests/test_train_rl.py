@@ -130,3 +130,15 @@ def test_batched_floor_shield_trains_as_the_per_env_one(tmp_path):
         logs.append(read_log(out / "floor" / "log.csv"))
     assert logs[0] == logs[1] and len(logs[0]) >= 2
     assert sum(int(r["interventions"]) for r in logs[0]) > 0  # the shield acted
+
+
+def test_held_out_evaluations_every_k_steps_resume_without_duplicates(tmp_path):
+    cfg = RLConfig(shield="none", steps=128, out=str(tmp_path), eval_every=64, **TINY)
+    train_rl(cfg, progress=False)
+    for steps in (192, 192):  # resumed, then rerun when done
+        summary = train_rl(RLConfig(**{**cfg.__dict__, "steps": steps}), progress=False)
+    evals = read_log(tmp_path / "none" / "eval.csv")
+    assert [int(r["timesteps"]) for r in evals] == [64, 128, 192]
+    state = json.loads((tmp_path / "none" / "state.json").read_text())
+    assert [e["timesteps"] for e in state["evals"]] == [64, 128, 192]
+    assert summary["eval"] == state["evals"][-1] and 0 <= summary["eval"]["success_rate"] <= 1

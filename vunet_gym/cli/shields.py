@@ -76,7 +76,8 @@ def _train_rl(args: argparse.Namespace) -> None:
     cfg = RLConfig(shield=args.shield, steps=args.steps, out=args.out, seed=args.seed,
                    scenario=args.scenario, mode=args.mode, p_min=args.p_min,
                    intervention_penalty=args.intervention_penalty,
-                   eval_episodes=args.eval_episodes, envs=args.envs, batched=args.batched,
+                   eval_episodes=args.eval_episodes, eval_every=args.eval_every,
+                   envs=args.envs, batched=args.batched,
                    lagrangian=args.lagrangian, cost_limit=args.cost_limit,
                    lambda_lr=args.lambda_lr)
     s = train_rl(cfg)
@@ -195,7 +196,10 @@ def add_shield_commands(sub: argparse._SubParsersAction) -> None:
     rl.add_argument("--intervention-penalty", type=float, default=0.0,
                     help="reward subtracted per intervened step (default: 0)")
     rl.add_argument("--eval-episodes", type=int, default=10,
-                    help="held-out episodes for the final success rate (default: 10)")
+                    help="held-out episodes per evaluation (default: 10)")
+    rl.add_argument("--eval-every", type=int, default=0,
+                    help="steps between held-out evaluations, logged in OUT/<run>/eval.csv and "
+                    "TensorBoard (default: 0, only at the end)")
     rl.set_defaults(func=_train_rl)
 
     tp = sub.add_parser(

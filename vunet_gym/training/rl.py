@@ -20,7 +20,10 @@ Per run, under ``OUT/<run>/`` (``run_name``: the shield, ``-lagrangian`` appende
 penalties included), ``length``, ``success``, ``cost`` (collisions + falls),
 ``cumulative_cost``, ``interventions``, ``failures`` (shield fail-safe stops), ``lambda`` (PPO-Lag's
 multiplier at the episode's end, 0 without)), ``tb/`` (TensorBoard: PPO's losses and, per
-rollout, the means of its ended episodes and lambda), ``summary.json`` and the checkpoint,
+rollout, the means of its ended episodes and lambda, and the held-out evaluations),
+``eval.csv`` (``timesteps``, ``success_rate``, ``cost_per_episode``, ``episodes``: the
+deterministic policy on held-out buildings every ``eval_every`` steps and at each run's end),
+``summary.json`` and the checkpoint,
 written at the first rollout start (after PPO's update) past each ``checkpoint_every`` steps;
 rerunning the same command resumes from it. The checkpoint is ``model-<timesteps>.zip`` plus
 ``state.json`` (rows, cumulative cost, lambda), which names that file and its SHA-256: the model
@@ -171,6 +174,7 @@ class RLConfig:
     batch_size: int = 64
     checkpoint_every: int = 1024
     eval_episodes: int = 10
+    eval_every: int = 0  # timesteps between held-out evaluations (0: only at the run's end)
     envs: int = 1  # sub-envs of the vector env; a rollout is n_steps * envs steps
     batched: bool = False  # one vector shield (one model call per step) over the sub-envs
     lagrangian: bool = False  # PPO-Lag (module docstring)
@@ -290,13 +294,13 @@ class Progress(BaseCallback):
         self.bar.close()
 
 
-class Checkpoints(BaseCallback):
-    """Calls ``save()`` at the first rollout start (after PPO's update on the rollouts before)
+class Every(BaseCallback):
+    """Calls ``fn()`` at the first rollout start (after PPO's update on the rollouts before)
     past each multiple of ``every`` timesteps."""
 
-    def __init__(self, every: int, save) -> None:
+    def __init__(self, every: int, fn) -> None:
         super().__init__()
-        self.every, self.save = every, save
+        self.every, self.fn = every, fn
 
     def _on_training_start(self) -> None:
         self._last = self.num_timesteps // self.every
@@ -304,14 +308,17 @@ class Checkpoints(BaseCallback):
     def _on_rollout_start(self) -> None:
         if self.num_timesteps // self.every > self._last:
             self._last = self.num_timesteps // self.every
-            self.save()
+            self.fn()
 
     def _on_step(self) -> bool:
         return True
 
 
-RESUMABLE = ("steps", "eval_episodes", "batched")
+RESUMABLE = ("steps", "eval_episodes", "eval_every", "batched")
 """What may change on resume (``batched`` makes the same decisions)."""
+LOG_FIELDS = ["timesteps", "episode", "return", "length", "success", "cost", "cumulative_cost",
+              "interventions", "failures", "lambda"]
+EVAL_FIELDS = ["timesteps", "success_rate", "cost_per_episode", "episodes"]
 
 
 def _run_key(config: dict[str, Any]) -> str:
@@ -319,10 +326,8 @@ def _run_key(config: dict[str, Any]) -> str:
     return json.dumps({k: v for k, v in config.items() if k not in RESUMABLE}, sort_keys=True)
 
 
-def _write_csv(path: str, rows: list[dict[str, Any]]) -> None:
+def _write_csv(path: str, rows: list[dict[str, Any]], fields: list[str]) -> None:
     buf = io.StringIO()
-    fields = ["timesteps", "episode", "return", "length", "success", "cost", "cumulative_cost",
-              "interventions", "failures", "lambda"]
     writer = csv.DictWriter(buf, fieldnames=fields)
     writer.writeheader()
     writer.writerows(rows)
@@ -395,14 +400,15 @@ def train_rl(cfg: RLConfig, progress: bool = True) -> dict[str, Any]:
     """Train (or resume) one PPO run; returns its summary (also ``OUT/<run>/summary.json``)."""
     if cfg.scenario not in SCENARIOS:
         raise ValueError(f"scenario must be one of {tuple(SCENARIOS)}, got {cfg.scenario!r}")
-    if cfg.envs < 1:
-        raise ValueError(f"envs must be >= 1, got {cfg.envs}")
+    if cfg.envs < 1 or cfg.eval_every < 0:
+        raise ValueError(f"need envs >= 1 and eval_every >= 0, got {cfg.envs}, {cfg.eval_every}")
     if cfg.cost_limit < 0.0 or cfg.lambda_lr < 0.0:
         raise ValueError(f"cost_limit and lambda_lr must be >= 0, got {cfg.cost_limit}, "
                          f"{cfg.lambda_lr}")
     run_dir = os.path.join(cfg.out, run_name(cfg))
     os.makedirs(run_dir, exist_ok=True)
     rows: list[dict[str, Any]] = []
+    evals: list[dict[str, Any]] = []
     cumulative = 0.0
     checkpoint_found = load_checkpoint(run_dir)
     venv = make_training_venv(cfg)
@@ -417,7 +423,7 @@ def train_rl(cfg: RLConfig, progress: bool = True) -> dict[str, Any]:
         if _run_key(made) != _run_key(asdict(cfg)):
             raise ValueError(f"{run_dir} holds a run made with {state['config']}: use another "
                              f"--out (only {', '.join(RESUMABLE)} may change on resume)")
-        rows, cumulative = state["rows"], state["cumulative_cost"]
+        rows, cumulative, evals = state["rows"], state["cumulative_cost"], state.get("evals", [])
         for row in rows:
             row.setdefault("lambda", 0.0)  # rows logged before PPO-Lag existed
         if penalty is not None:
@@ -433,20 +439,36 @@ def train_rl(cfg: RLConfig, progress: bool = True) -> dict[str, Any]:
         save_checkpoint(model, run_dir, {"config": asdict(cfg),
                                          "timesteps": model.num_timesteps, "rows": rows,
                                          "cumulative_cost": logger.cumulative,
-                                         "lambda": penalty.lam if penalty else 0.0})
-        _write_csv(os.path.join(run_dir, "log.csv"), rows)
+                                         "lambda": penalty.lam if penalty else 0.0,
+                                         "evals": evals})
+        _write_csv(os.path.join(run_dir, "log.csv"), rows, LOG_FIELDS)
+        _write_csv(os.path.join(run_dir, "eval.csv"), evals, EVAL_FIELDS)
+
+    def evaluate(during_training: bool) -> dict[str, Any]:
+        """The held-out evaluation now, appended to ``evals`` (and, during training, to
+        TensorBoard with the iteration's logs)."""
+        result = {"timesteps": int(model.num_timesteps),
+                  **evaluate_policy(model, cfg, cfg.eval_episodes)}
+        evals.append(result)
+        for key in ("success_rate", "cost_per_episode") if during_training else ():
+            model.logger.record(f"eval/{key}", result[key])
+        return result
 
     start, done_before = time.perf_counter(), model.num_timesteps
     remaining = cfg.steps - model.num_timesteps
     try:
         if remaining > 0:
-            callbacks = [logger, Checkpoints(cfg.checkpoint_every, checkpoint)]
+            callbacks = [logger, Every(cfg.checkpoint_every, checkpoint)]
+            if cfg.eval_every:  # before the checkpoint, which then keeps it
+                callbacks.insert(1, Every(cfg.eval_every, partial(evaluate, True)))
             if progress:
                 callbacks.append(Progress(cfg.steps, model.num_timesteps, logger,
                                           f"PPO {run_name(cfg)}"))
             model.learn(remaining, callback=CallbackList(callbacks), reset_num_timesteps=False,
                         tb_log_name="ppo")
         seconds = time.perf_counter() - start
+        done = evals and evals[-1]["timesteps"] == model.num_timesteps  # a rerun of a done run
+        final = evals[-1] if done else evaluate(False)
         checkpoint()
     finally:
         venv.close()
@@ -458,7 +480,7 @@ def train_rl(cfg: RLConfig, progress: bool = True) -> dict[str, Any]:
         "training_success_rate_last_20pct": float(np.mean([r["success"] for r in recent]))
         if rows else 0.0,
         "steps_per_s": (model.num_timesteps - done_before) / seconds if seconds > 0 else None,
-        "eval": evaluate_policy(model, cfg, cfg.eval_episodes),
+        "eval": final,
     }
     write_json(os.path.join(run_dir, "summary.json"), summary)
     compare_runs(cfg.out)
