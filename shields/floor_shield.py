@@ -26,11 +26,12 @@ from vunet_gym.shields.base import Entry, PredictionError, Shield
 from vunet_gym.shields.vunet_shield import _pretrained
 
 WEIGHTS = "floornet-future"  # the shipped weights' file stem
-FLOOR_P_MIN = 0.9
-"""The default threshold. A footprint's score is its lowest pixel, and FloorNet's errors on the
-balanced picks are missed obstacles, not false ones: at 0.5 the label's footprint missed 46 of
-200 untraversable test frames and flagged 2 of 200 traversable ones. Chosen on the validation
-picks (see docs/experiments.md)."""
+FLOOR_P_MIN = 0.8
+"""The default threshold, chosen on the validation buildings' operating curve (careful and
+reckless drivers, 6 episodes per scenario; docs/experiments.md, session 14): avoided 39 / 56 /
+72 % of the reckless collisions at 13.7 / 17.6 / 31.3 % false stops for p_min 0.7 / 0.8 / 0.9.
+A footprint's score is its lowest pixel, and FloorNet's errors are missed obstacles more than
+false ones, so the paper's 0.5 is too low here."""
 
 
 class FutureFloorEstimator(Protocol):

@@ -104,10 +104,10 @@ def test_path_probabilities_count_only_the_floor_each_path_sweeps():
 
 
 def test_the_shield_slows_a_proposal_down_before_the_obstacle():
-    """An obstacle 0.45 m ahead: the proposal (0.5 m/s) and its half (0.25 m/s) reach it
+    """An obstacle 0.40 m ahead: the proposal (0.5 m/s) and its half (0.25 m/s) reach it
     within the stop window p(t), p(t + 1); a quarter of it (0.125 m/s) does not."""
     env = gym.make("vunet_gym/Static-v0", buildings=[3], max_episode_steps=5)
-    shield = FloorShield(env, floornet=StubFloorNet(maps_with_obstacle(0.45)))
+    shield = FloorShield(env, floornet=StubFloorNet(maps_with_obstacle(0.40)))
     shield.reset(seed=0)
     verdict = shield.assess(np.array([0.5, 0.0], np.float32))
     assert verdict["source"] == "slow 1/4" and verdict["alarm"]

@@ -4,7 +4,8 @@ decisions.
 
 Figures, medians over the same frames of a Crossing scene (careful driver, a held-out
 building; the naive one over the first ``naive_decisions`` of them), for each entry of
-``SHIELDS`` (key prefix "" = VUNet + GONet, "floornet_" = VUNet + FloorNet footprints):
+``SHIELDS`` (key prefix "" = VUNet + GONet, "floornet_" = VUNet + FloorNet footprints,
+"floor_" = the floor shield: one two-frame FloorNet pass and footprint geometry, no rollout):
 
 - ``multipath_ms``: one multi-path decision with every row rolled out (eager: the proposed
   action, its two slowed versions and 5 paths, x 4 steps, one ``VUNet.predict`` and one scoring
@@ -45,11 +46,13 @@ import torch
 
 from vunet_gym.datasets.splits import split_buildings
 from vunet_gym.models import runtime as rt
+from vunet_gym.models.floornet import FloorNetModel
 from vunet_gym.models.gonet import GONetModel
 from vunet_gym.models.images import to_model
 from vunet_gym.models.inference import bf16_supported
-from vunet_gym.models.pretrained import FloorNet, GONet, VUNet
+from vunet_gym.models.pretrained import FLOORNET_WIDTH, FloorNet, GONet, VUNet
 from vunet_gym.models.vunet import VUNetModel
+from vunet_gym.provenance import shipped_weights
 
 TARGETS_MS = {"multipath_ms": 50.0, "early_warning_ms": 15.0}
 MODES = ("multipath", "early_warning")
@@ -66,6 +69,7 @@ class Nets:
     vunet: VUNet
     gonet: GONet
     floornet: FloorNet
+    future: FloorNet  # the two-frame FloorNet of the floor shield
     weights: str
     runtime: rt.Runtime
 
@@ -82,13 +86,17 @@ def _nets(width: int | None, runtime: rt.Runtime) -> Nets:
         try:
             return Nets(VUNet.from_pretrained(precision=precision),
                         GONet.from_pretrained(precision=precision),
-                        FloorNet.from_pretrained(precision=precision), "shipped", runtime)
+                        FloorNet.from_pretrained(precision=precision),
+                        FloorNet.from_pretrained(shipped_weights("floornet-future"),
+                                                 precision=precision), "shipped", runtime)
         except FileNotFoundError:
             pass
     torch.manual_seed(0)
     size = {} if width is None else {"width": width}
+    future = FloorNetModel(width or FLOORNET_WIDTH, 128, frames=2, steps=5)
     return Nets(VUNet(**size, precision=precision), GONet(**size, precision=precision),
-                FloorNet(**size, precision=precision), "random-init", runtime)
+                FloorNet(**size, precision=precision), FloorNet(future, precision=precision),
+                "random-init", runtime)
 
 
 class Entry(NamedTuple):
@@ -106,8 +114,15 @@ def _vunet_shield(estimator: str) -> Callable[..., Any]:
         env, mode=mode, vunet=nets.vunet, **{estimator: nets.scorers[estimator]}, **kw)
 
 
+def _floor_shield(env, mode: str, nets: Nets, **kw: Any) -> Any:
+    from vunet_gym.shields import FloorShield
+
+    return FloorShield(env, mode=mode, floornet=nets.future, **kw)
+
+
 SHIELDS: dict[str, Entry] = {"": Entry("GONet", _vunet_shield("gonet")),
-                             "floornet_": Entry("FloorNet", _vunet_shield("floornet"))}
+                             "floornet_": Entry("FloorNet", _vunet_shield("floornet")),
+                             "floor_": Entry("floor", _floor_shield)}
 """The timed shields by key prefix: add an entry to time another shield path."""
 ROWS = (("multipath_ms", "multi-path, every row (8 x 4 steps)"),
         ("multipath_safe_ms", "multi-path, lazy, safe proposal"),
@@ -273,7 +288,7 @@ def bench_shield(decisions: int = 30, naive_decisions: int = 10, width: int | No
         result |= {k: v for k, v in eager.items() if k != "verdicts"} | lazy
         result |= {"agreement": agreement, "max_prob_diff_fp32": diff}
         if runtime.name != "onnxruntime" and rt.onnxruntime_available():
-            ort = Nets(nets.vunet, nets.gonet, nets.floornet, nets.weights,
+            ort = Nets(nets.vunet, nets.gonet, nets.floornet, nets.future, nets.weights,
                        rt.Runtime("onnxruntime", "fp32"))
             some = frames[:warm + naive_decisions]
             alt = _time_entries(env, ort, some, warm, lazy=False)

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import argparse
 
-SHIELD_KWARGS_HELP = ("p_min 0.5 (traversable-probability threshold; floor: 0.9, chosen on the "
+SHIELD_KWARGS_HELP = ("p_min 0.5 (traversable-probability threshold; floor: 0.8, chosen on the "
                       "validation buildings), horizon 4 periods of "
                       "1/3 s, paths at v_max 0.5 m/s with omega in {1, 0.5, 0, -0.5, -1} rad/s")
 
@@ -134,7 +134,7 @@ def add_shield_commands(sub: argparse._SubParsersAction) -> None:
                     help="shield mode (default: multipath)")
     ev.add_argument("--p-min", type=float, default=None, help="traversable-probability "
                     "threshold of every shield (default: each shield's own: the paper's 0.5, "
-                    "floor's 0.9)")
+                    "floor's 0.8)")
     ev.add_argument("--stop-steps", type=int, default=None,
                     help="stop window p(t) .. p(t + N) (default: the shield's, "
                     "shields.base.STOP_STEPS)")
@@ -192,7 +192,7 @@ def add_shield_commands(sub: argparse._SubParsersAction) -> None:
                     help="shield mode (default: multipath)")
     rl.add_argument("--p-min", type=float, default=None, help="the shield's traversable-"
                     "probability threshold (default: the shield's own: the paper's 0.5, "
-                    "floor's 0.9)")
+                    "floor's 0.8)")
     rl.add_argument("--intervention-penalty", type=float, default=0.0,
                     help="reward subtracted per intervened step (default: 0)")
     rl.add_argument("--eval-episodes", type=int, default=10,

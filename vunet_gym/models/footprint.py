@@ -43,7 +43,10 @@ from vunet_gym.envs.constants import (
 )
 from vunet_gym.envs.lens import fisheye_directions, project_fisheye
 
-FOOTPRINT_MARGIN = 0.03  # metres added to the disc's radius
+FOOTPRINT_MARGIN = 0.0
+"""Metres added to the disc's radius. 0.03 froze a careful driver beside a wall on the validation
+buildings: the one-bit label's rectangle is only 0.02 m wider than the disc, and FloorNet's
+maps blur a wall's edge by a pixel or two (docs/experiments.md, session 14)."""
 LOOKAHEAD = 0.10  # metres of arc beyond one period's travel
 QUANTILE = 0.0
 LABEL_LOOKAHEAD = 0.6  # metres: envs.traversability.LOOKAHEAD, the one-bit label's
