@@ -4,19 +4,21 @@ The scene (building ``DEMO_BUILDING``, reset seed ``DEMO_SEED``) starts the robo
 a room where Crossing-v0's four people keep crossing its path. The default teleoperator is the
 closed-loop evaluation's reckless driver: it drives at full speed at the nearest obstacle or
 person and, held still, turns on the spot for 1-3 s and charges again. The shield
-(``DEMO_SHIELD``: VUNet + FloorNet's floor maps with the shipped weights; ``"vunet-gonet"`` is
-the paper's GONet) predicts the next four frames along the proposed command, the command at 1/2
-and 1/4 speed and five fixed paths (LL, L, C, R, RR), scores them and each period keeps the
-command, slows it, steers into the safest path or stops (and after a held stop creeps on when
-the real frame allows). :class:`Commuter` is a goal-directed alternative that ignores people.
+(``DEMO_SHIELD``: the floor shield, one-shot future floor maps with the shipped weights;
+``"vunet"`` predicts frames with VUNet and scores them with FloorNet, ``"vunet-gonet"`` is the
+paper's GONet) scores the proposed command, the command at 1/2 and 1/4 speed and five fixed
+paths (LL, L, C, R, RR) over the next four periods and each period keeps the command, slows it,
+steers into the safest path or stops (and after a held stop creeps on when the real frame
+allows). :class:`Commuter` is a goal-directed alternative that ignores people.
 The episode ends at the goal, on a collision or fall, or after ``steps`` periods. Outputs:
 
 - ``demo.mp4``: the map around the robot above the time and running counts, beside the fisheye
   view with the five paths drawn on the floor in colour by their predicted traversability
   (red 0 .. green 1) and the shield's state (ok / ALARM / slow / steer X / STOP);
 - ``demo.gif``: the same frames at 0.4 scale and 64 colours, for a README;
-- ``fig7.png``: like the paper's Fig. 7: previous and current images and each candidate's
-  predicted images with their probabilities underneath, at the first intervention;
+- ``fig7.png``: like the paper's Fig. 7, at the first intervention: previous and current images
+  and each candidate's predicted images with their probabilities underneath (VUNet shields),
+  or the future floor maps with each candidate's footprints and probabilities (floor shield);
 - ``views.png``: the four camera views and the rgb_array render.
 
 The scene was picked by a search over start poses with open floor ahead (README).
@@ -42,7 +44,7 @@ from vunet_gym.media import strip, write_gif, write_mp4, write_png
 DEMO_BUILDING = 5
 DEMO_SEED = 39
 DEMO_GOAL_DISTANCE = (6.0, 10.0)  # metres, the env's goal_distance
-DEMO_SHIELD = "vunet"
+DEMO_SHIELD = "floor"
 DRIVERS = ("reckless", "commuter", "careful", "noisy")
 _ANGLES = np.radians(np.arange(-90, 91, 15))  # robot-frame headings the commuter considers
 _REACH = np.arange(0.05, 0.51, 0.05)  # metres along each heading that must be free of walls

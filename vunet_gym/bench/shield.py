@@ -16,8 +16,9 @@ building; the naive one over the first ``naive_decisions`` of them), for each en
 - ``early_warning_ms``: one early-warning decision (the riskiest future, 4 steps);
 - ``naive_multipath_ms``: the multi-path decision done naively: float32 eager source modules,
   each path rolled out on its own with the authors' loop (three SNet calls, each with a fresh
-  encoder pass, and DNet per step) and GONet called once per image; ``speedup`` = naive /
-  ``multipath_ms``.
+  encoder pass, and DNet per step) and GONet called once per image; ``{prefix}speedup`` =
+  naive / ``{prefix}multipath_ms`` (``speedup``: VUNet + GONet's, ``floor_speedup``: the floor
+  shield's).
 
 ``cpu``, ``isa``, ``runtime`` and ``precision`` say where and how it ran. ``agreement`` is the
 share of the timed (lazy multi-path and early-warning) decisions of all entries identical
@@ -310,7 +311,8 @@ def bench_shield(decisions: int = 30, naive_decisions: int = 10, width: int | No
     finally:
         env.close()
     result["naive_multipath_ms"] = _ms(times)
-    result["speedup"] = result["naive_multipath_ms"] / result["multipath_ms"]
+    for prefix in SHIELDS:
+        result[f"{prefix}speedup"] = result["naive_multipath_ms"] / result[f"{prefix}multipath_ms"]
     result["max_prob_diff"] = max(diffs)
     return result
 
@@ -326,9 +328,11 @@ def format_bench_shield(result: dict) -> str:
         figures = "  ".join(f"{entry.label} {_show(result[prefix + suffix])}"
                             for prefix, entry in SHIELDS.items())
         lines.append(f"  {label:38s} {figures}{target}")
+    speedups = ", ".join(f"{entry.label} x{result[prefix + 'speedup']:.1f}"
+                         for prefix, entry in SHIELDS.items())
     lines.append(f"  {'naive multi-path (fp32, no sharing)':38s} GONet "
-                 f"{result['naive_multipath_ms']:7.1f} ms (speed-up x{result['speedup']:.1f}; "
-                 f"median of {result['naive_decisions']})")
+                 f"{result['naive_multipath_ms']:7.1f} ms (median of {result['naive_decisions']}; "
+                 f"speed-up of the eager multi-path decisions: {speedups})")
     lines.append(f"  decisions identical to fp32 eager: {100 * result['agreement']:.1f} %, max "
                  f"|p - p_fp32| {result['max_prob_diff_fp32']:.2g}; max |p - p_naive| "
                  f"{result['max_prob_diff']:.2g}")
