@@ -23,7 +23,8 @@ folder (default: the shipped ones). Conventions:
 - Floor geometry: the target frame t's label footprint placed by geometry in frame t - k's view
   (the rectangle ahead of the pose the k commanded twists reach) and scored on FloorNet's map of
   frame t - k (one-frame), or on the two-frame FloorNet's map of k periods ahead (future, when
-  ``floornet-future.safetensors`` is there); k = 0 is the real frame itself.
+  ``floornet-future.safetensors`` is there, also at the floor shield's threshold
+  ``FLOOR_P_MIN``); k = 0 is the real frame itself.
 """
 
 from __future__ import annotations
@@ -48,6 +49,7 @@ from vunet_gym.models.footprint import footprint_scores, label_mask, pose_after_
 from vunet_gym.models.images import to_float, to_uint8
 from vunet_gym.models.pretrained import FloorNet, GONet, VUNet
 from vunet_gym.provenance import WEIGHTS_DIR
+from vunet_gym.shields.floor_shield import FLOOR_P_MIN
 from vunet_gym.training.recipes import weights_file
 
 # Table II rows: (label, SNet weights, DNet: None | "of" | the DNet family name)
@@ -246,8 +248,11 @@ def evaluate(root: str, out: str, weights_dir: Path = WEIGHTS_DIR, per_class: in
     for name, by_k in geometry.items():
         for k, t in by_k.items():
             for way, p in models.geometric_scores(t, k).items():
-                results["floor_geometry"].setdefault(way, {}).setdefault(name, {})[k] = \
-                    _accuracy(p, t.labels)
+                rows = {way: 0.5} | ({f"{way} (p > {FLOOR_P_MIN:g})": FLOOR_P_MIN}
+                                     if way == "future" else {})
+                for row, p_min in rows.items():
+                    results["floor_geometry"].setdefault(row, {}).setdefault(name, {})[k] = \
+                        _accuracy(p, t.labels, p_min)
     if models.floornet is not None:
         for name, kinds in (("gs2", ("gs2",)), ("people", ("gs3-moving", "ped"))):
             results["floor_map_iou"][name] = future_map_iou(root, vunet, models.floornet, kinds,
