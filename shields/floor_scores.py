@@ -1,13 +1,14 @@
 """Traversable probabilities of candidate paths from dense floor maps: the default scoring of
-:class:`~vunet_gym.shields.vunet_shield.VUNetShield`.
+:class:`~vunet_gym.shields.vunet_shield.VUNetShield`'s predicted views.
 
-For row r (a twist sequence) and column k = 0 .. H: FloorNet's map of the view at t + k (k = 0:
-the real current frame; k >= 1: VUNet's predicted frame after k periods of the row's twists) is
-scored on the floor the robot's disc sweeps during the next period from that view's pose, along
-the row's next twist (the last one for k = H): :func:`vunet_gym.models.footprint.swept_masks`
-and :func:`~vunet_gym.models.footprint.footprint_scores`. Each view is asked only about the
-floor the robot is about to cover from there, so obstacles beside the path do not count and the
-look-ahead is the period's travel plus ``LOOKAHEAD``, not a guess at a 0.6 m edge.
+For row r (a twist sequence) and column k = 1 .. H: FloorNet's map of VUNet's predicted frame
+after k periods of the row's twists is scored on the floor the robot's disc sweeps during the
+next period from that view's pose, along the row's next twist (the last one for k = H):
+:func:`vunet_gym.models.footprint.swept_masks` and
+:func:`~vunet_gym.models.footprint.footprint_scores`. Each view is asked only about the floor
+the robot is about to cover from there, so obstacles beside the path do not count and the
+look-ahead is the period's travel plus ``LOOKAHEAD``, not a guess at a 0.6 m edge. The real
+frame's column p(t) is the shield's own (scored once per frame, ``VUNetShield``).
 """
 
 from __future__ import annotations
@@ -26,24 +27,20 @@ class FloorEstimator(Protocol):
         """uint8 (N, S, S, 3) -> (N, S, S) drivable-floor probabilities in [0, 1]."""
 
 
-def step_twists(twists: np.ndarray) -> np.ndarray:
-    """(R, H + 1, 2): the twist driven during the period after each view k = 0 .. H of rows
-    ``twists`` (R, H, 2) (the last twist again after view H)."""
-    return np.concatenate([twists, twists[:, -1:]], axis=1)
+def next_twists(twists: np.ndarray) -> np.ndarray:
+    """(R, H, 2): the twist driven during the period after each predicted view k = 1 .. H of
+    rows ``twists`` (R, H, 2) (the last twist again after view H)."""
+    return np.concatenate([twists[:, 1:], twists[:, -1:]], axis=1)
 
 
-def floor_probabilities(floornet: FloorEstimator, current: np.ndarray, predicted: np.ndarray,
+def floor_probabilities(floornet: FloorEstimator, predicted: np.ndarray,
                         twists: np.ndarray) -> np.ndarray:
-    """(R, H + 1) float32 traversable probabilities (module docstring) from the current frame
-    (S, S, 3) uint8, VUNet's predictions (R, H, S, S, 3) uint8 along ``twists`` (R, H, 2)."""
+    """(R, H) float32 traversable probabilities p(t + 1) .. p(t + H) (module docstring) of
+    VUNet's predictions (R, H, S, S, 3) uint8 along ``twists`` (R, H, 2)."""
     rows, horizon = twists.shape[:2]
-    frames = np.concatenate([current[None], predicted.reshape(-1, *current.shape)])
+    frames = predicted.reshape(-1, *predicted.shape[2:])
     maps = np.asarray(floornet.floor(frames), np.float32)
-    if maps.shape != (len(frames), *current.shape[:2]):
-        raise ValueError(f"FloorNet returned shape {maps.shape}, expected "
-                         f"{(len(frames), *current.shape[:2])}")
-    per_view = np.concatenate([np.broadcast_to(maps[:1], (rows, 1, *maps.shape[1:])),
-                               maps[1:].reshape(rows, horizon, *maps.shape[1:])], axis=1)
-    masks = swept_masks(step_twists(twists).reshape(-1, 2))  # (R * (H + 1), S, S)
-    scores = footprint_scores(per_view.reshape(-1, 1, *maps.shape[1:]), masks)
-    return scores.reshape(rows, horizon + 1)
+    if maps.shape != frames.shape[:3]:
+        raise ValueError(f"FloorNet returned shape {maps.shape}, expected {frames.shape[:3]}")
+    masks = swept_masks(next_twists(twists).reshape(-1, 2))  # (R * H, S, S)
+    return footprint_scores(maps[:, None], masks).reshape(rows, horizon)

@@ -197,8 +197,8 @@ class VUNetShield(Shield):
             raise PredictionError(f"VUNet returned shape {predicted.shape}, expected {expected}")
         now = self._current_probabilities(obs, twists)[:, None]
         if self.floornet is not None:
-            try:  # its column 0 rescores the real frame: dropped for ``now``, lazy or not
-                future = floor_probabilities(self.floornet, cur, predicted, twists)[:, 1:]
+            try:
+                future = floor_probabilities(self.floornet, predicted, twists)
             except ValueError as err:  # a map of the wrong shape: an unusable output
                 raise PredictionError(str(err)) from err
         elif self.temporal:

@@ -80,9 +80,7 @@ def swept_masks(twists: np.ndarray, dt: float = CONTROL_PERIOD, size: int = IMAG
                 fov_deg: float = LENS_FOV_DEG, lookahead: float = LOOKAHEAD) -> np.ndarray:
     """(N, S, S) bool: the pixels of the floor each twist of ``twists`` (N, 2) sweeps in one
     period of ``dt`` s (module docstring); twists are rounded to 1 mm/s and 1 mrad/s."""
-    rounded = np.round(np.asarray(twists, np.float64).reshape(-1, 2), 3)
-    return np.stack([_swept_mask(float(v), float(w), dt, 0, size, fov_deg, lookahead)
-                     for v, w in rounded])
+    return path_masks(twists, 1, dt, size, fov_deg, lookahead)[:, 0]
 
 
 def path_masks(twists: np.ndarray, steps: int, dt: float = CONTROL_PERIOD,
@@ -92,7 +90,8 @@ def path_masks(twists: np.ndarray, steps: int, dt: float = CONTROL_PERIOD,
     from now, the floor the disc sweeps in period k + 1 (arc length k v dt .. (k + 1) v dt +
     ``lookahead``), k = 0 .. steps - 1, outside the disc it covers now. Row k = 0 is
     :func:`swept_masks`; the others are the footprints the views after k periods would be asked
-    about, placed where the current view sees that floor."""
+    about, placed where the current view sees that floor. Twists are rounded to 1 mm/s and
+    1 mrad/s."""
     rounded = np.round(np.asarray(twists, np.float64).reshape(-1, 2), 3)
     return np.stack([np.stack([_swept_mask(float(v), float(w), dt, k, size, fov_deg, lookahead)
                                for k in range(steps)]) for v, w in rounded])
