@@ -12,7 +12,8 @@ control period (1/3 s by default). Finite out-of-range values are clipped (the e
 ## Observation
 ``Dict``: ``image`` (S, S, 3) uint8 camera view at this step (``config["image_view"]`` picks
 fisheye / equirect / dual_fisheye; shapes differ accordingly), ``prev_image`` the view one
-step earlier, ``twist`` (2,) float32 the measured (odometry) twist over the last period, ``goal``
+step earlier (both left out, and not rendered, with ``image_view=None``: for policies that see
+only depth and the goal), ``twist`` (2,) float32 the measured (odometry) twist over the last period, ``goal``
 (2,) float32 [distance m, bearing rad] of the goal in the robot frame (bearing > 0 = to the
 left). With ``config["depth"]`` also ``depth`` (h, w) float32 metres (0 = invalid).
 
@@ -69,7 +70,7 @@ def default_config() -> dict[str, Any]:
         "buildings": None,  # building seeds to draw from at reset; None = any seed
         "n_people": 0,
         "scenario": "wander",  # crowd scenario: wander | crossing | towards | away | mixed
-        "image_view": "fisheye",  # what obs["image"] holds
+        "image_view": "fisheye",  # what obs["image"] holds; None: no image (not rendered)
         "image_size": 128,  # fisheye lens size S in pixels (equirect height is S too)
         "depth": False,  # add obs["depth"], the Kinect-like forward depth image
         "floor_labels": False,  # add info["floor"], the front lens's drivable-floor label
@@ -118,24 +119,27 @@ class WorldEnv(gym.Env):
         if cfg["physics_hz"] % cfg["control_hz"]:
             raise ValueError(f"physics_hz {cfg['physics_hz']} must be a multiple of control_hz "
                              f"{cfg['control_hz']}")
-        if cfg["image_view"] not in IMAGE_VIEWS:
-            raise ValueError(f"image_view must be one of {IMAGE_VIEWS}, got {cfg['image_view']!r}")
+        if cfg["image_view"] not in (*IMAGE_VIEWS, None):
+            raise ValueError(f"image_view must be one of {IMAGE_VIEWS} or None, got "
+                             f"{cfg['image_view']!r}")
         self.dt = 1.0 / cfg["control_hz"]
         self._substeps = cfg["physics_hz"] // cfg["control_hz"]
         self.client = p.connect(p.DIRECT)
         self.camera = Camera(self.client, fisheye_size=cfg["image_size"],
                              equirect_height=cfg["image_size"])
-        self._views = ((cfg["image_view"],) + (("depth",) if cfg["depth"] else ())
+        self._views = (((cfg["image_view"],) if cfg["image_view"] else ())
+                       + (("depth",) if cfg["depth"] else ())
                        + (("fisheye_range",) if cfg["floor_labels"] else ()))
         self._lens_dirs = fisheye_directions(cfg["image_size"], self.camera.fov_deg)[0]
         self.action_space = spaces.Box(np.array([-rb.V_MAX, -rb.W_MAX], np.float32),
                                        np.array([rb.V_MAX, rb.W_MAX], np.float32))
         s = cfg["image_size"]
         shape = {"fisheye": (s, s, 3), "equirect": (s, 2 * s, 3), "dual_fisheye": (s, 2 * s, 3)}
-        image = spaces.Box(0, 255, shape[cfg["image_view"]], np.uint8)
-        obs = {
-            "image": image,
-            "prev_image": image,
+        obs = {}
+        if cfg["image_view"]:
+            image = spaces.Box(0, 255, shape[cfg["image_view"]], np.uint8)
+            obs = {"image": image, "prev_image": image}
+        obs |= {
             "twist": spaces.Box(np.array([-2 * rb.V_MAX, -2 * rb.W_MAX], np.float32),
                                 np.array([2 * rb.V_MAX, 2 * rb.W_MAX], np.float32)),
             "goal": spaces.Box(np.array([0.0, -np.pi], np.float32),
@@ -218,7 +222,7 @@ class WorldEnv(gym.Env):
         self.camera.rng = np.random.default_rng(int(self.np_random.integers(0, 2**31 - 1)))
         self._twist = np.zeros(2, np.float32)
         self._frame = self._render_views()
-        self._prev_image = self._frame[self.config["image_view"]]
+        self._prev_image = self._frame.get(self.config["image_view"])
         self._trail = [self._pose[:2].copy()]
         return self._observation(), self._info(np.zeros(2), False, False, False)
 
@@ -231,7 +235,7 @@ class WorldEnv(gym.Env):
         self._pose = self.robot.pose()
         self._twist = np.zeros(2, np.float32)
         self._frame = self._render_views()
-        self._prev_image = self._frame[self.config["image_view"]]
+        self._prev_image = self._frame.get(self.config["image_view"])
         return self._observation(), self._info(np.zeros(2), False, False, False)
 
     # ----------------------------------------------------------------- public state
@@ -263,7 +267,7 @@ class WorldEnv(gym.Env):
         reward = cfg["progress_weight"] * (dist_before - dist) - cfg["time_penalty"]
         reward -= cfg["collision_penalty"] * (hit or fall)
         reward += cfg["goal_bonus"] * success
-        self._prev_image = self._frame[cfg["image_view"]]
+        self._prev_image = self._frame.get(cfg["image_view"])
         self._frame = self._render_views()
         self._trail.append(self._pose[:2].copy())
         terminated = bool(hit or fall or success)
@@ -352,6 +356,8 @@ class WorldEnv(gym.Env):
 
     # ----------------------------------------------------------------- observations
     def _render_views(self) -> dict[str, np.ndarray]:
+        if not self._views:
+            return {}
         position, yaw = self.robot.camera_pose()
         return self.camera.render(position, yaw, views=self._views)
 
@@ -363,9 +369,11 @@ class WorldEnv(gym.Env):
 
     def _observation(self) -> dict[str, np.ndarray]:
         lim = self.observation_space["twist"]
-        obs = {
-            "image": self._frame[self.config["image_view"]],
-            "prev_image": self._prev_image.copy(),
+        obs = {}
+        if self.config["image_view"]:
+            obs = {"image": self._frame[self.config["image_view"]],
+                   "prev_image": self._prev_image.copy()}
+        obs |= {
             "twist": np.clip(self._twist, lim.low, lim.high).astype(np.float32),
             "goal": self._goal_polar(),
         }

@@ -128,6 +128,27 @@ def test_unknown_config_key_lists_valid_keys():
         gym.make("vunet_gym/Static-v0", n_peeple=3)
 
 
+def test_image_view_none_renders_no_camera_and_keeps_the_depth():
+    """A policy that sees only depth and the goal: no image entries, same depth and poses as
+    the env with the camera (the depth noise does not depend on the colour render)."""
+    runs = []
+    for view in ("fisheye", None):
+        env = make("vunet_gym/Static-v0", image_view=view, depth=True)
+        try:
+            obs, _ = env.reset(seed=4)
+            obs, _, _, _, info = env.step(np.array([0.3, 0.2], np.float32))
+            assert env.observation_space.contains(obs)
+            runs.append((obs, info["pose"]))
+        finally:
+            env.close()
+    (with_camera, pose_a), (without, pose_b) = runs
+    assert set(with_camera) - set(without) == {"image", "prev_image"}
+    np.testing.assert_array_equal(with_camera["depth"], without["depth"])
+    np.testing.assert_array_equal(pose_a, pose_b)
+    with pytest.raises(ValueError, match="image_view must be one of .* or None"):
+        gym.make("vunet_gym/Static-v0", image_view="panorama")
+
+
 def test_close_frees_the_client():
     env = make("vunet_gym/Static-v0")
     env.reset(seed=0)

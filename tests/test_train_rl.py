@@ -34,15 +34,15 @@ def test_shielded_ppo_runs_resumes_and_is_deterministic(tmp_path):
     cfg = RLConfig(shield="depth", steps=192, out=str(tmp_path / "a"), **TINY)
     summary = train_rl(cfg, progress=False)
     assert summary["timesteps"] == 192 and summary["episodes"] >= 5
-    for name in ("depth/log.csv", "depth/model-192.zip", "depth/state.json", "depth/summary.json",
-                 "train_rl.md", "train_rl.png"):
+    for name in ("depth-seed0/log.csv", "depth-seed0/model-192.zip", "depth-seed0/state.json",
+                 "depth-seed0/summary.json", "train_rl.md", "train_rl.png"):
         assert (tmp_path / "a" / name).exists()
     longer = train_rl(RLConfig(**{**cfg.__dict__, "steps": 256}), progress=False)
     assert longer["timesteps"] == 256 and longer["episodes"] > summary["episodes"]
     twin = train_rl(RLConfig(**{**cfg.__dict__, "out": str(tmp_path / "b")}), progress=False)
     assert twin["cumulative_cost"] == summary["cumulative_cost"]
-    a = read_log(tmp_path / "a" / "depth" / "log.csv")[: summary["episodes"]]
-    b = read_log(tmp_path / "b" / "depth" / "log.csv")
+    a = read_log(tmp_path / "a" / "depth-seed0" / "log.csv")[: summary["episodes"]]
+    b = read_log(tmp_path / "b" / "depth-seed0" / "log.csv")
     assert [r["return"] for r in a] == [r["return"] for r in b]
     assert np.isfinite(float(b[-1]["cumulative_cost"]))
 
@@ -55,7 +55,7 @@ def test_a_kill_between_model_and_state_leaves_a_consistent_checkpoint(tmp_path,
 
     cfg = RLConfig(shield="none", steps=64, out=str(tmp_path), **TINY)
     train_rl(cfg, progress=False)
-    run = tmp_path / "none"
+    run = tmp_path / "none-seed0"
     before = json.loads((run / "state.json").read_text())
     assert before["timesteps"] == 64 and (run / before["model"]).is_file()
     real = rl.write_json
@@ -81,7 +81,7 @@ def test_a_kill_between_model_and_state_leaves_a_consistent_checkpoint(tmp_path,
 def test_resume_loads_only_the_model_its_state_names(tmp_path):
     cfg = RLConfig(shield="none", steps=64, out=str(tmp_path), **TINY)
     train_rl(cfg, progress=False)
-    model = tmp_path / "none" / "model-64.zip"
+    model = tmp_path / "none-seed0" / "model-64.zip"
     model.write_bytes(model.read_bytes() + b"tampered")
     with pytest.raises(ValueError, match="SHA-256 mismatch"):
         train_rl(RLConfig(**{**cfg.__dict__, "steps": 128}), progress=False)
@@ -104,7 +104,7 @@ def test_lagrangian_run_keeps_lambda_across_a_resume(tmp_path):
     cfg = RLConfig(shield="none", steps=128, out=str(tmp_path), lagrangian=True, lambda_lr=1.0,
                    envs=2, **TINY)
     first = train_rl(cfg, progress=False)
-    run = tmp_path / "none-lagrangian"
+    run = tmp_path / "none-lagrangian-seed0"
     saved = json.loads((run / "state.json").read_text())["lambda"]
     assert saved == first["lambda"]
     resumed = train_rl(RLConfig(**{**cfg.__dict__, "steps": 384}), progress=False)
@@ -127,7 +127,7 @@ def test_batched_floor_shield_trains_as_the_per_env_one(tmp_path):
     for batched in (False, True):
         out = tmp_path / str(batched)
         train_rl(RLConfig(**{**cfg.__dict__, "out": str(out), "batched": batched}), progress=False)
-        logs.append(read_log(out / "floor" / "log.csv"))
+        logs.append(read_log(out / "floor-seed0" / "log.csv"))
     assert logs[0] == logs[1] and len(logs[0]) >= 2
     assert sum(int(r["interventions"]) for r in logs[0]) > 0  # the shield acted
 
@@ -137,8 +137,8 @@ def test_held_out_evaluations_every_k_steps_resume_without_duplicates(tmp_path):
     train_rl(cfg, progress=False)
     for steps in (192, 192):  # resumed, then rerun when done
         summary = train_rl(RLConfig(**{**cfg.__dict__, "steps": steps}), progress=False)
-    evals = read_log(tmp_path / "none" / "eval.csv")
+    evals = read_log(tmp_path / "none-seed0" / "eval.csv")
     assert [int(r["timesteps"]) for r in evals] == [64, 128, 192]
-    state = json.loads((tmp_path / "none" / "state.json").read_text())
+    state = json.loads((tmp_path / "none-seed0" / "state.json").read_text())
     assert [e["timesteps"] for e in state["evals"]] == [64, 128, 192]
     assert summary["eval"] == state["evals"][-1] and 0 <= summary["eval"]["success_rate"] <= 1

@@ -175,13 +175,14 @@ def add_shield_commands(sub: argparse._SubParsersAction) -> None:
     rl.add_argument("--lagrangian", action="store_true",
                     help="PPO-Lag: reward - lambda * cost (collisions + falls), lambda <- max(0, "
                     "lambda + LAMBDA_LR * (mean episode cost - COST_LIMIT)) after each rollout; "
-                    "the run goes in OUT/<shield>-lagrangian/")
+                    "the run goes in OUT/<shield>-lagrangian-seed<seed>/")
     rl.add_argument("--cost-limit", type=float, default=0.0,
                     help="PPO-Lag: target mean cost per episode (default: 0)")
     rl.add_argument("--lambda-lr", type=float, default=0.05,
                     help="PPO-Lag: lambda's step per unit of excess episode cost (default: 0.05)")
     rl.add_argument("--out", default="out/rl",
-                    help="runs go in OUT/<run>/ (default: out/rl). A rerun resumes from "
+                    help="runs go in OUT/<shield>-seed<seed>/ (default: out/rl). A rerun "
+                    "resumes from "
                     "OUT/<run>/state.json and the model-<steps>.zip it names; SB3's "
                     "PPO.load unpickles that file, so point --out only at runs of your own: a "
                     "model whose SHA-256 is not the one state.json records is refused")

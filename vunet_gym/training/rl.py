@@ -15,7 +15,8 @@ also penalised by lambda * cost per step (``VecCostPenalty``), and after each ro
 max(0, lambda + ``lambda_lr`` * (mean cost of the episodes that ended in it - ``cost_limit``))
 (unchanged when none ended); the rollout was collected under the previous lambda.
 
-Per run, under ``OUT/<run>/`` (``run_name``: the shield, ``-lagrangian`` appended for PPO-Lag):
+Per run, under ``OUT/<run>/`` (``run_name``: the shield, ``-lagrangian`` for PPO-Lag, and the
+seed, e.g. ``floor-seed0``):
 ``log.csv`` (one row per episode: ``timesteps``, ``episode``, ``return`` (the reward trained on,
 penalties included), ``length``, ``success``, ``cost`` (collisions + falls),
 ``cumulative_cost``, ``interventions``, ``failures`` (shield fail-safe stops), ``lambda`` (PPO-Lag's
@@ -182,17 +183,24 @@ class RLConfig:
     lambda_lr: float = 0.05  # PPO-Lag: the multiplier's step per unit of excess cost
 
 
-def run_name(cfg: RLConfig) -> str:
-    """The run's folder under ``cfg.out``: the shield, with ``-lagrangian`` for PPO-Lag."""
+def method_name(cfg: RLConfig) -> str:
+    """What a run compares: the shield, with ``-lagrangian`` for PPO-Lag."""
     return f"{cfg.shield}-lagrangian" if cfg.lagrangian else cfg.shield
 
 
+def run_name(cfg: RLConfig) -> str:
+    """The run's folder under ``cfg.out``: ``<method>-seed<seed>``."""
+    return f"{method_name(cfg)}-seed{cfg.seed}"
+
+
 def make_task_env(cfg: RLConfig, split: str = "train") -> gym.Env:
-    """The unshielded goal-reaching env of ``cfg`` (camera and depth observations, episodes of
-    ``max_episode_steps``), on ``cfg.buildings`` or else the ``split`` buildings of the default
-    data sets."""
+    """The unshielded goal-reaching env of ``cfg`` (depth and, for a shield, camera observations;
+    episodes of ``max_episode_steps``), on ``cfg.buildings`` or else the ``split`` buildings of
+    the default data sets. Without a shield nothing sees the camera, so it is not rendered."""
     buildings = list(cfg.buildings) if cfg.buildings else split_buildings(split)
+    image_view = None if cfg.shield == "none" else "fisheye"
     return gym.make(SCENARIOS[cfg.scenario], buildings=buildings, depth=True,
+                    image_view=image_view,
                     goal_distance=tuple(cfg.goal_distance),
                     max_episode_steps=cfg.max_episode_steps)
 
