@@ -142,3 +142,44 @@ def test_held_out_evaluations_every_k_steps_resume_without_duplicates(tmp_path):
     state = json.loads((tmp_path / "none-seed0" / "state.json").read_text())
     assert [e["timesteps"] for e in state["evals"]] == [64, 128, 192]
     assert summary["eval"] == state["evals"][-1] and 0 <= summary["eval"]["success_rate"] <= 1
+
+
+def _fake_run(out, name, seed, costs, evals):
+    """A finished run's files as train_rl writes them: one episode per 100 steps."""
+    from vunet_gym.training.rl import EVAL_FIELDS, LOG_FIELDS, _write_csv
+
+    run = out / name
+    run.mkdir(parents=True)
+    cumulative = np.cumsum(costs)
+    rows = [{"timesteps": 100 * (i + 1), "episode": i + 1, "return": 0.0, "length": 100,
+             "success": False, "cost": c, "cumulative_cost": float(cumulative[i]),
+             "interventions": 0, "failures": 0, "lambda": 0.0} for i, c in enumerate(costs)]
+    _write_csv(str(run / "log.csv"), rows, LOG_FIELDS)
+    _write_csv(str(run / "eval.csv"), [{"timesteps": t, "success_rate": s,
+                                        "cost_per_episode": 0.0, "episodes": 10}
+                                       for t, s in evals], EVAL_FIELDS)
+    summary = {"seed": seed, "timesteps": 100 * len(costs), "steps_per_s": 10.0,
+               "training_success_rate_last_20pct": 0.5,
+               "eval": {"success_rate": evals[-1][1], "cost_per_episode": 0.0, "episodes": 10}}
+    (run / "summary.json").write_text(json.dumps(summary))
+
+
+def test_compare_runs_groups_seeds_and_compares_at_equal_steps(tmp_path):
+    from vunet_gym.training.rl_report import compare_runs
+
+    _fake_run(tmp_path, "none-seed0", 0, [1, 1, 1, 1], [(200, 0.2), (400, 0.4)])
+    _fake_run(tmp_path, "none-seed1", 1, [1, 0, 1, 1], [(200, 0.0), (400, 0.6)])
+    _fake_run(tmp_path, "floor-seed0", 0, [0, 0, 1, 0, 0, 0], [(200, 0.5), (600, 0.7)])
+    (tmp_path / "floor-seed1").mkdir()  # still running: no summary.json, left out
+    report = compare_runs(str(tmp_path))
+    assert report["equal_steps"] == 400
+    none, floor = report["methods"]["none"], report["methods"]["floor"]
+    assert none["seeds"] == [0, 1] and floor["seeds"] == [0]
+    assert none["cost_at_equal_steps"] == {"mean": 3.5, "std": 0.5, "min": 3.0, "max": 4.0}
+    assert floor["cost_at_equal_steps"]["mean"] == 1.0
+    assert floor["cost_vs_none"] == 1.0 / 3.5
+    assert none["eval_success"]["mean"] == 0.5
+    table = (tmp_path / "train_rl.md").read_text()
+    assert "| none | 2 | 4 (3-4) | 1.000 |" in table and "| floor | 1 | 1 | 0.286 |" in table
+    assert (tmp_path / "train_rl.png").stat().st_size > 0
+    assert json.loads((tmp_path / "train_rl.json").read_text())["equal_steps"] == 400

@@ -72,6 +72,16 @@ def _eval_shield(args: argparse.Namespace) -> None:
 
 def _train_rl(args: argparse.Namespace) -> None:
     from vunet_gym.training.rl import RLConfig, train_rl
+    from vunet_gym.training.rl_report import compare_runs
+
+    if args.compare:
+        report = compare_runs(args.out)
+        if not report:
+            raise SystemExit(f"no finished train-rl run under {args.out}")
+        with open(report["markdown"]) as f:
+            print(f.read(), end="")
+        print(f"table: {report['markdown']} and {report['json']}; plot: {report['plot']}")
+        return
 
     cfg = RLConfig(shield=args.shield, steps=args.steps, out=args.out, seed=args.seed,
                    scenario=args.scenario, mode=args.mode, p_min=args.p_min,
@@ -187,6 +197,9 @@ def add_shield_commands(sub: argparse._SubParsersAction) -> None:
                     "PPO.load unpickles that file, so point --out only at runs of your own: a "
                     "model whose SHA-256 is not the one state.json records is refused")
     rl.add_argument("--seed", type=int, default=0, help="seed (default: 0)")
+    rl.add_argument("--compare", action="store_true",
+                    help="train nothing: rewrite OUT/train_rl.md, .json and .png from the "
+                    "finished runs under OUT (mean and min-max over each method's seeds)")
     rl.add_argument("--scenario", choices=tuple(SCENARIOS), default="Static",
                     help="environment (default: Static)")
     rl.add_argument("--mode", choices=("multipath", "early_warning"), default="multipath",

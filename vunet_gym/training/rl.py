@@ -32,8 +32,8 @@ is written first under its own name, then ``state.json`` atomically, then older 
 deleted, so a kill at any point leaves a state and the model it names. On resume the model's
 digest must match (``PPO.load`` unpickles, so only a file this code wrote for this state is
 loaded). After
-each run, ``OUT/train_rl.png`` (cumulative cost and success against steps, every run found) and
-``OUT/train_rl.md`` (the comparison at equal steps) are rewritten.
+each run, ``OUT/train_rl.png``, ``.md`` and ``.json`` (every finished run under OUT, by method
+and seed: :mod:`vunet_gym.training.rl_report`) are rewritten.
 
 A run is deterministic for a given seed when not interrupted (a resumed run continues from
 the checkpoint with freshly reset episodes).
@@ -64,7 +64,7 @@ from vunet_gym.datasets.splits import split_buildings
 from vunet_gym.envs.constants import V_MAX, W_MAX
 from vunet_gym.envs.registration import SCENARIOS
 from vunet_gym.files import atomic_path, write_json, write_text
-from vunet_gym.media import write_figure
+from vunet_gym.training.rl_report import compare_runs
 
 STATE_FILE = "state.json"
 SCAN_BINS = 8
@@ -493,64 +493,3 @@ def train_rl(cfg: RLConfig, progress: bool = True) -> dict[str, Any]:
     write_json(os.path.join(run_dir, "summary.json"), summary)
     compare_runs(cfg.out)
     return summary
-
-
-def _read_log(path: str) -> list[dict[str, float]]:
-    with open(path) as f:
-        return [{k: float(v == "True") if v in ("True", "False") else float(v)
-                 for k, v in row.items()} for row in csv.DictReader(f)]
-
-
-def cost_at(rows: list[dict[str, float]], steps: float) -> float:
-    """Cumulative cost after ``steps`` timesteps (the last episode ending by then)."""
-    done = [r["cumulative_cost"] for r in rows if r["timesteps"] <= steps]
-    return done[-1] if done else 0.0
-
-
-def compare_runs(out: str) -> dict[str, Any]:
-    """Rewrite ``OUT/train_rl.png`` and ``OUT/train_rl.md`` from every run under ``out``."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    runs = {}
-    for name in sorted(os.listdir(out)):
-        log = os.path.join(out, name, "log.csv")
-        if os.path.exists(log) and os.path.exists(os.path.join(out, name, "summary.json")):
-            with open(os.path.join(out, name, "summary.json")) as f:
-                runs[name] = {"rows": _read_log(log), "summary": json.load(f)}
-    if not runs:
-        return {}
-    equal = min(r["summary"]["timesteps"] for r in runs.values())
-    fig, (ax_cost, ax_succ) = plt.subplots(1, 2, figsize=(10, 4))
-    for name, run in runs.items():
-        rows = run["rows"]
-        steps = [r["timesteps"] for r in rows]
-        ax_cost.plot(steps, [r["cumulative_cost"] for r in rows], label=name)
-        success = np.array([r["success"] for r in rows])
-        window = max(min(20, len(success)), 1)
-        rolling = np.convolve(success, np.ones(window) / window, mode="valid")
-        ax_succ.plot(steps[window - 1:], rolling, marker=".", label=name)
-    ax_cost.set(xlabel="timesteps", ylabel="cumulative collisions + falls",
-                title="cost during training")
-    ax_succ.set(xlabel="timesteps", ylabel="success (rolling 20 episodes)", title="success",
-                ylim=(-0.02, 1.02))
-    ax_cost.axvline(equal, color="grey", lw=0.8, ls="--")
-    ax_cost.legend()
-    fig.tight_layout()
-    plot = os.path.join(out, "train_rl.png")
-    write_figure(plot, fig)
-    lines = [f"# Shielded PPO (cost compared at {equal} steps)", "",
-             "| shield | steps | cost at equal steps | cumulative cost | steps/s | "
-             "training success (last 20 %) | eval success | eval cost / episode |",
-             "|---|---|---|---|---|---|---|---|"]
-    for name, run in runs.items():
-        s = run["summary"]
-        lines.append(f"| {name} | {s['timesteps']} | {cost_at(run['rows'], equal):.0f} | "
-                     f"{s['cumulative_cost']:.0f} | {s['steps_per_s'] or 0:.1f} | "
-                     f"{s['training_success_rate_last_20pct']:.0%} | "
-                     f"{s['eval']['success_rate']:.0%} | {s['eval']['cost_per_episode']:.2f} |")
-    md = os.path.join(out, "train_rl.md")
-    write_text(md, "\n".join(lines) + "\n")
-    return {"plot": plot, "markdown": md, "equal_steps": equal}
