@@ -177,3 +177,37 @@ def test_evaluate_numbers_match_a_hand_computation(tiny_world, results):
             assert row["acc_gs2+gs3"] == pytest.approx(np.mean((p > 0.5) == labels), abs=1e-9)
     print("hand-checked accuracies: real", np.mean(real == labels), "future",
           {k: v["accuracy"] for k, v in results["future"]["gs2+gs3"].items()})
+
+
+def test_future_map_iou_every_way_on_generated_data(tiny_world):
+    """Each way's per-step IoU on the tiny data set with the shipped FloorNets and VUNet; k = 0
+    against a direct computation on the same frames."""
+    from vunet_gym.envs.lens import fisheye_directions
+    from vunet_gym.evaluation.floor_maps import future_map_iou
+    from vunet_gym.evaluation.tables import format_tables
+    from vunet_gym.models.pretrained import FloorNet
+
+    data = tiny_world[0]
+    floornet = FloorNet.from_pretrained(shipped_weights("floornet"), precision="fp32")
+    future = FloorNet.from_pretrained(shipped_weights("floornet-future"), precision="fp32")
+    vunet = VUNet.from_pretrained(shipped_weights("vunet"), precision="fp32")
+    r = future_map_iou(data, vunet, floornet, ("gs2",), future, progress=False)
+    assert set(r) == {"frames", "real", "vunet", "grid", "warp", "future"}
+    for way in ("vunet", "grid", "warp", "future"):
+        assert len(r[way]) == 4 and all(0.0 <= x <= 1.0 for x in r[way]), way
+    lens = fisheye_directions(128)[1]
+    inter = union = frames = 0
+    for path in episode_files(data, ["gs2"], "test"):
+        with h5py.File(path, "r") as f:
+            images, floor = f["images"][:], f["floor"][:]
+        starts = list(range(1, len(images) - 4, 5))
+        frames += len(starts)
+        pred = (floornet.floor(images[starts]) > 0.5) & lens
+        inter += (pred & floor[starts] & lens).sum()
+        union += (pred | (floor[starts] & lens)).sum()
+    assert r["frames"] == frames > 0
+    assert r["real"] == pytest.approx(inter / union, abs=1e-6)
+    assert "| gs2 | %d | grid |" % frames in format_tables(
+        {"table1": {}, "table2": {}, "future": {}, "gonet_real": {}, "counts": {},
+         "floornet_real": {"gs2": 0.5}, "floornet_future": {"gs2": {1: 0.5}},
+         "floor_map_iou": {"gs2": r}})

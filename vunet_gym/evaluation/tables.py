@@ -41,6 +41,7 @@ from tqdm import tqdm
 
 from vunet_gym import files
 from vunet_gym.datasets.readers import balanced_targets, episode_files, load_episode
+from vunet_gym.evaluation.floor_maps import WAYS as IOU_WAYS
 from vunet_gym.evaluation.floor_maps import future_map_iou
 from vunet_gym.evaluation.metrics import l1, ssim
 from vunet_gym.media import strip, write_png
@@ -128,8 +129,7 @@ class Models:
 
     def floor_traversability(self, images: np.ndarray) -> np.ndarray:
         """(N,) FloorNet's score of the one-bit label's footprint in uint8 frames (N, S, S, 3)."""
-        maps = self.floornet.floor(images)
-        return footprint_scores(maps[:, None], np.broadcast_to(label_mask(), maps.shape))[:, 0]
+        return label_scores(self.floornet.floor(images))
 
     def geometric_scores(self, targets: Targets, k: int) -> dict[str, np.ndarray]:
         """(N,) scores of the label's footprint at frame t seen from frame t - k, by geometry:
@@ -172,6 +172,27 @@ def predict(model: VUNet, targets: Targets) -> np.ndarray:
     return np.concatenate(out)
 
 
+def label_scores(maps: np.ndarray) -> np.ndarray:
+    """(N,) score of the one-bit label's footprint on floor maps (N, S, S)."""
+    return footprint_scores(maps[:, None], np.broadcast_to(label_mask(), maps.shape))[:, 0]
+
+
+def grid_floor_maps(model: VUNet, floornet: FloorNet, targets: Targets) -> np.ndarray:
+    """(N, H, W) FloorNet's maps of the real frames t-k-1 and t-k moved along ``model``'s
+    grids and masks to frame t (:meth:`VUNet.warp_maps`)."""
+    out = []
+    for i in range(0, len(targets.images), _BATCH):
+        sl = slice(i, i + _BATCH)
+        frames = to_float(targets.images[sl][:, :2])  # (B, 2, 3, H, W): frames t-k-1, t-k
+        prev, cur = frames[:, 0], frames[:, 1]
+        maps = model.warp_maps(prev, cur, torch.from_numpy(targets.prev_twist[sl]),
+                               torch.from_numpy(targets.twists[sl])[:, None],
+                               floornet.probabilities(prev)[:, None],
+                               floornet.probabilities(cur)[:, None])
+        out.append(maps[:, 0, -1, 0].cpu().numpy())
+    return np.concatenate(out)
+
+
 def _synthesis(pred: np.ndarray, truth: np.ndarray) -> dict[str, float]:
     return {"l1": float(np.mean(l1(pred, truth))), "ssim": float(np.mean(ssim(pred, truth)))}
 
@@ -200,6 +221,7 @@ def evaluate(root: str, out: str, weights_dir: Path = WEIGHTS_DIR, per_class: in
             geometry[name] = {0: _targets(eps, picks, 0), **trav[name]}
     results: dict = {"table1": {}, "table2": {}, "future": {}, "gonet_real": {},
                      "gonet_t_real": {}, "floornet_real": {}, "floornet_future": {},
+                     "floornet_grid": {},
                      "floor_map_iou": {}, "floor_geometry": {}, "counts": {
         "synthesis_frames": {k: len(v.labels) for k, v in synth.items()},
         "traversability_targets": {k: len(trav[k][1].labels) if k in trav else 0
@@ -245,6 +267,9 @@ def evaluate(root: str, out: str, weights_dir: Path = WEIGHTS_DIR, per_class: in
             results["floornet_future"][name] = {
                 k: _accuracy(models.floor_traversability(predict(vunet, t)[:, -1]), t.labels)
                 for k, t in by_k.items()}
+            results["floornet_grid"][name] = {
+                k: _accuracy(label_scores(grid_floor_maps(vunet, models.floornet, t)), t.labels)
+                for k, t in by_k.items()}
     for name, by_k in geometry.items():
         for k, t in by_k.items():
             for way, p in models.geometric_scores(t, k).items():
@@ -255,8 +280,8 @@ def evaluate(root: str, out: str, weights_dir: Path = WEIGHTS_DIR, per_class: in
                         _accuracy(p, t.labels, p_min)
     if models.floornet is not None:
         for name, kinds in (("gs2", ("gs2",)), ("people", ("gs3-moving", "ped"))):
-            results["floor_map_iou"][name] = future_map_iou(root, vunet, models.floornet, kinds,
-                                                            progress=progress)
+            results["floor_map_iou"][name] = future_map_iou(
+                root, vunet, models.floornet, kinds, models.floornet_future, progress=progress)
     if synthesis:
         _figures(models, synth, out)
     files.write_json(os.path.join(out, "tables.json"), results)
@@ -339,19 +364,27 @@ def format_tables(results: dict) -> str:
                   + ", ".join(f"{k} {v:.3f}" for k, v in results["gonet_t_real"].items())]
     if results.get("floornet_real"):
         lines += ["", "### FloorNet: the label's footprint on its floor map (same picks)", "",
-                  "| set | real frames | k=1 | k=2 | k=3 | k=4 (VUNet's predictions) |",
-                  "|---|---|---|---|---|---|"]
+                  "| set | future maps | real frames | k=1 | k=2 | k=3 | k=4 |",
+                  "|---|---|---|---|---|---|---|"]
+        ways = (("floornet_future", "FloorNet on VUNet's frames"),
+                ("floornet_grid", "FloorNet's real maps on VUNet's grids"))
         for name, real in results["floornet_real"].items():
-            by_k = results["floornet_future"][name]
-            lines.append(f"| {name} | {real:.3f} | "
-                         + " | ".join(f"{by_k[k]:.3f}" for k in sorted(by_k)) + " |")
+            for key, way in ways:
+                by_k = results.get(key, {}).get(name)
+                if by_k:
+                    lines.append(f"| {name} | {way} | {real:.3f} | " + " | ".join(
+                        f"{by_k[k]:.3f}" for k in sorted(by_k, key=int)) + " |")
         lines += ["", "### Future floor maps: IoU against the true future labels", "",
                   "| set | frames | way | k=0 (real) | k=1 | k=2 | k=3 | k=4 |",
                   "|---|---|---|---|---|---|---|---|"]
         for name, r in results["floor_map_iou"].items():
-            for way in ("vunet", "warp"):
+            for way in (w for w in IOU_WAYS if w in r):
                 lines.append(f"| {name} | {r['frames']} | {way} | {r['real']:.3f} | "
                              + " | ".join(f"{x:.3f}" for x in r[way]) + " |")
+        lines += ["", "vunet: FloorNet on VUNet's frames; grid: FloorNet's maps of the real frames "
+                  "moved along VUNet's grids and masks; warp: the real map reprojected, a static "
+                  "world; future: FloorNet-future, in frame t's view against the label of t + k "
+                  "reprojected there (only pixels t + k sees)."]
     if results.get("floor_geometry"):
         lines += ["", "### Floor maps of the frame k steps before, the label's footprint placed "
                   "by geometry (same picks)", "",

@@ -27,6 +27,8 @@ class DNetParts(NamedTuple):
 
 class DNet(nn.Module):
     """[previous-warped, current-warped] (B, 3, S, S) each, in [-1, 1] -> next image (B, 3, S, S).
+    Inputs may carry maps after their RGB, (B, 3 + C, S, S): the net sees the RGB, and the maps
+    are sampled and blended as the images are.
 
     The network sees the 6-channel concatenation (previous first) and outputs 6 tanh maps:
     channels 0-1 an offset flow (x, y) for the current image, 2-3 for the previous image, 4 and 5
@@ -58,7 +60,7 @@ class DNet(nn.Module):
 
     def parts(self, prev: torch.Tensor, cur: torch.Tensor) -> DNetParts:
         """All intermediate maps; ``forward`` returns only ``.image``."""
-        out = self.decoder(self.encoder(torch.cat((prev, cur), dim=1)))
+        out = self.decoder(self.encoder(torch.cat((prev[:, :3], cur[:, :3]), dim=1)))
         sampled_cur = sample(cur, self.grid + out[:, 0:2])
         if not self.merge:
             return DNetParts(sampled_cur, None, sampled_cur, None, None)

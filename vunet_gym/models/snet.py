@@ -71,4 +71,6 @@ class SNet(nn.Module):
         return sample(image.repeat_interleave(twist.shape[0] // image.shape[0], dim=0), out)
 
     def forward(self, image: torch.Tensor, twist: torch.Tensor) -> torch.Tensor:
-        return self.decode(self.encode(image), image, twist)
+        """``image`` (B, 3 + C, S, S) may carry C maps after its RGB: the net sees the RGB, the
+        grid samples every channel."""
+        return self.decode(self.encode(image[:, :3]), image, twist)

@@ -41,27 +41,29 @@ class VUNetModel(nn.Module):
         """Predict the frames after each step of each path.
 
         Args:
-            prev, cur: (B, 3, S, S) in [-1, 1], frames t-1 and t of B scenes.
+            prev, cur: (B, 3, S, S) in [-1, 1], frames t-1 and t of B scenes; (B, 3 + C, S, S)
+                carries C maps of each frame (e.g. floor probabilities) after its RGB: the nets
+                see the RGB, the maps are sampled and blended as the frames are.
             prev_twist: (B, 2) measured [v m/s, omega rad/s] between t-1 and t.
             twists: (B, P, K, 2) virtual twists: P candidate paths of K steps per scene.
 
         Returns:
-            (B, P, K, 3, S, S) float32, the predictions for t+1 .. t+K.
+            (B, P, K, 3 + C, S, S) float32, the predictions for t+1 .. t+K.
         """
         b, paths, steps = twists.shape[:3]
         per_step = twists.permute(2, 0, 1, 3).reshape(steps, b * paths, 2)  # scene-major
         preds = []
         if self.dnet is None:
-            pred = self.snet.decode(self.snet.encode(cur), cur, per_step[0])
+            pred = self.snet.decode(self.snet.encode(cur[:, :3]), cur, per_step[0])
             preds.append(pred)
             for k in range(1, steps):
                 pred = self.snet(pred, per_step[k])
                 preds.append(pred)
         else:
             snet = self.snet
-            prev_cur = snet.encode(torch.cat((prev, cur)))
+            prev_cur = snet.encode(torch.cat((prev[:, :3], cur[:, :3])))
             xkp = snet.decode([h[:b] for h in prev_cur], prev, prev_twist)
-            xkp_features = snet.encode(xkp)
+            xkp_features = snet.encode(xkp[:, :3])
             pair = [
                 torch.cat((hc[b:].repeat_interleave(paths, 0), hk.repeat_interleave(paths, 0)))
                 for hc, hk in zip(prev_cur, xkp_features, strict=True)
