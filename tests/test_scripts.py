@@ -53,3 +53,23 @@ def test_train_weights_says_what_to_run_without_data(tmp_path):
     done = subprocess.run(["bash", str(SCRIPTS / "train_weights.sh"), "missing"],
                           cwd=tmp_path, capture_output=True, text=True, timeout=60)
     assert done.returncode != 0 and "make_data.sh" in done.stderr
+
+
+def test_train_rl_runs_every_method_and_seed_then_compares(tmp_path):
+    stub_dir = tmp_path / "bin"
+    stub_dir.mkdir()
+    (stub_dir / "vunet-gym").write_text(STUB)
+    (stub_dir / "vunet-gym").chmod(0o755)
+    env = {**os.environ, "PATH": f"{stub_dir}:{os.environ['PATH']}",
+           "CALLS": str(tmp_path / "calls.txt"), "FAIL_ON": "", "SEEDS": "0 1"}
+    done = subprocess.run(["bash", str(SCRIPTS / "train_rl.sh"), "rl"], cwd=tmp_path, env=env,
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    calls = [c.split() for c in (tmp_path / "calls.txt").read_text().splitlines()]
+    runs = sorted((c[c.index("--shield") + 1], "--lagrangian" in c, c[c.index("--seed") + 1])
+                  for c in calls if "--seed" in c)
+    assert runs == [("floor", False, "0"), ("floor", False, "1"), ("none", False, "0"),
+                    ("none", False, "1"), ("none", True, "0"), ("none", True, "1"),
+                    ("oracle", False, "0")]
+    assert calls[-1] == ["train-rl", "--compare", "--out", "rl"]
+    assert all("--out" in c and c[c.index("--out") + 1] == "rl" for c in calls)

@@ -1,0 +1,44 @@
+#!/usr/bin/env bash
+# The shielded-RL comparison of the README: PPO for 100k env steps per run on Static, 8 envs,
+# held-out evaluations every 20k steps (20 episodes), seeds 0-2 of unshielded PPO, PPO-Lag and
+# the floor shield (early warning, batched), and seed 0 of the oracle shield, in two
+# single-threaded lanes (about 8 h on 2 AVX2 cores). Every run resumes from OUT/<run>/ if
+# interrupted: rerun the script. Then rewrites OUT/train_rl.{md,json,png}.
+# Usage: bash scripts/train_rl.sh [OUT]   (default out/rl22; SEEDS="0 1 2" to override)
+set -euo pipefail
+out=${1:-out/rl22}
+seeds=${SEEDS:-0 1 2}
+mkdir -p "$out"
+common=(--envs 8 --steps 100000 --eval-every 20000 --eval-episodes 20 --out "$out")
+lag=(--shield none --lagrangian --cost-limit 0.05 --lambda-lr 5)
+export OMP_NUM_THREADS=1
+
+lane_a() {
+  set -e
+  for s in $seeds; do
+    vunet-gym train-rl --shield floor --mode early_warning --batched --seed "$s" "${common[@]}"
+  done
+}
+
+lane_b() {
+  set -e
+  for s in $seeds; do
+    vunet-gym train-rl --shield none --seed "$s" "${common[@]}"
+    vunet-gym train-rl "${lag[@]}" --seed "$s" "${common[@]}"
+  done
+  vunet-gym train-rl --shield oracle --mode early_warning --seed 0 "${common[@]}"
+}
+
+lane_a > "$out/lane_a.log" 2>&1 & pid_a=$!
+lane_b > "$out/lane_b.log" 2>&1 & pid_b=$!
+status=0
+for lane in a b; do
+  pid_var=pid_$lane
+  if ! wait "${!pid_var}"; then
+    echo "train_rl.sh: lane $lane failed; the end of $out/lane_$lane.log:" >&2
+    tail -n 20 "$out/lane_$lane.log" >&2
+    status=1
+  fi
+done
+[[ $status -eq 0 ]] && vunet-gym train-rl --compare --out "$out"
+exit $status
