@@ -172,7 +172,9 @@ def test_bench_rl_keys_on_a_tiny_run(net):
 
     result = json.loads(json.dumps(bench_rl(envs=2, steps=3, floornet=net)))
     for key in ("envs", "unshielded_steps_per_s", "shielded_steps_per_s", "batched_steps_per_s",
-                "cpu", "isa", "threads"):
+                "camera_free_steps_per_s", "batched_vs_camera_free", "cpu", "isa", "threads"):
         assert key in result
     assert result["envs"] == 2 and result["batched_steps_per_s"] > 0
+    assert result["batched_vs_camera_free"] == pytest.approx(
+        result["batched_steps_per_s"] / result["camera_free_steps_per_s"])
     assert "batched shield" in format_bench_rl(result)

@@ -32,15 +32,19 @@ def bench_rl(envs: int = 8, steps: int = 30, shield: str = "floor", seed: int = 
              **kwargs: Any) -> dict[str, Any]:
     """Time ``steps`` vector steps of train-rl's env (``RLConfig`` defaults, DummyVecEnv of
     ``envs`` sub-envs, seeded random commands v in [0, 0.5] m/s, omega in [-1, 1] rad/s)
-    unshielded, with one ``shield`` per sub-env and with one batched ``VecShield``; ``kwargs``
-    go to the shield (e.g. ``floornet``; a batched floor shield's net is shared with the
-    per-env shields). Returns ``envs``, ``steps``, ``shield``, ``unshielded_steps_per_s``,
-    ``shielded_steps_per_s``, ``batched_steps_per_s``, ``batched_vs_unshielded``,
-    ``batched_vs_shielded``, ``cpu``, ``isa``, ``threads``."""
+    unshielded, with one ``shield`` per sub-env and with one batched ``VecShield``, all on the
+    same sub-envs (which render the camera the shield needs), and unshielded on envs without the
+    camera, as an unshielded train-rl run has them (``camera_free``); ``kwargs`` go to the
+    shield (e.g. ``floornet``; a batched floor shield's net is shared with the per-env shields).
+    Returns ``envs``, ``steps``, ``shield``, ``unshielded_steps_per_s``,
+    ``shielded_steps_per_s``, ``batched_steps_per_s``, ``camera_free_steps_per_s``,
+    ``batched_vs_unshielded``, ``batched_vs_camera_free``, ``batched_vs_shielded``, ``cpu``,
+    ``isa``, ``threads``."""
     if envs < 1 or steps < 2:
         raise ValueError(f"need envs >= 1 and steps >= 2, got envs={envs}, steps={steps}")
     cfg = RLConfig(shield=shield, seed=seed)
     raw = [make_task_env(cfg) for _ in range(envs)]
+    bare = [make_task_env(RLConfig(shield="none", seed=seed)) for _ in range(envs)]
     try:
         plain = DummyVecEnv([lambda e=e: e for e in raw])
         args = {**shield_kwargs(cfg), **kwargs}
@@ -52,13 +56,15 @@ def bench_rl(envs: int = 8, steps: int = 30, shield: str = "floor", seed: int = 
         actions = np.stack([rng.uniform(0.0, 0.5, (steps, envs)),
                             rng.uniform(-1.0, 1.0, (steps, envs))], axis=-1).astype(np.float32)
         rates = {name: steps_per_s(venv, actions, seed) for name, venv in
-                 (("unshielded", plain), ("shielded", per_env), ("batched", batched))}
+                 (("unshielded", plain), ("shielded", per_env), ("batched", batched),
+                  ("camera_free", DummyVecEnv([lambda e=e: e for e in bare])))}
     finally:
-        for env in raw:
+        for env in raw + bare:
             env.close()
     return {"envs": envs, "steps": steps, "shield": shield,
             **{f"{name}_steps_per_s": rate for name, rate in rates.items()},
             "batched_vs_unshielded": rates["batched"] / rates["unshielded"],
+            "batched_vs_camera_free": rates["batched"] / rates["camera_free"],
             "batched_vs_shielded": rates["batched"] / rates["shielded"],
             "cpu": cpu_model(), "isa": cpu_isa(), "threads": torch.get_num_threads()}
 
@@ -67,8 +73,10 @@ def format_bench_rl(r: dict[str, Any]) -> str:
     """The result of :func:`bench_rl` for a person."""
     return (f"{r['envs']} sub-envs, {r['steps']} steps, shield {r['shield']}, {r['cpu']} "
             f"({r['isa']}), {r['threads']} torch thread(s):\n"
-            f"  unshielded      {r['unshielded_steps_per_s']:.1f} env-steps/s\n"
+            f"  unshielded      {r['unshielded_steps_per_s']:.1f} env-steps/s "
+            f"({r['camera_free_steps_per_s']:.1f} without the camera)\n"
             f"  shield per env  {r['shielded_steps_per_s']:.1f} env-steps/s\n"
             f"  batched shield  {r['batched_steps_per_s']:.1f} env-steps/s "
-            f"({r['batched_vs_unshielded']:.2f} of unshielded, target >= 0.33; "
+            f"({r['batched_vs_unshielded']:.2f} of unshielded, "
+            f"{r['batched_vs_camera_free']:.2f} without its camera, target >= 0.33; "
             f"x{r['batched_vs_shielded']:.2f} per-env)")
