@@ -29,16 +29,6 @@ lane_b() {
   vunet-gym train-rl --shield oracle --mode early_warning --seed 0 "${common[@]}"
 }
 
-lane_a > "$out/lane_a.log" 2>&1 & pid_a=$!
-lane_b > "$out/lane_b.log" 2>&1 & pid_b=$!
-status=0
-for lane in a b; do
-  pid_var=pid_$lane
-  if ! wait "${!pid_var}"; then
-    echo "train_rl.sh: lane $lane failed; the end of $out/lane_$lane.log:" >&2
-    tail -n 20 "$out/lane_$lane.log" >&2
-    status=1
-  fi
-done
-[[ $status -eq 0 ]] && vunet-gym train-rl --compare --out "$out"
-exit $status
+source "$(dirname "$0")/lanes.sh"
+run_lanes train_rl.sh "$out" lane_a lane_b
+vunet-gym train-rl --compare --out "$out"

@@ -33,16 +33,6 @@ lane_b() {
   for m in ed ed+gan unet unet+gan unet+s; do vunet-gym train "$m" "${common[@]}" --epochs 5; done
 }
 
-lane_a > "$runs/lane_a.log" 2>&1 & pid_a=$!
-lane_b > "$runs/lane_b.log" 2>&1 & pid_b=$!
-status=0
-for lane in a b; do
-  pid_var=pid_$lane
-  if ! wait "${!pid_var}"; then
-    echo "train_weights.sh: lane $lane failed; the end of $runs/lane_$lane.log:" >&2
-    tail -n 20 "$runs/lane_$lane.log" >&2
-    status=1
-  fi
-done
-[[ $status -eq 0 ]] && echo "train_weights.sh: every model trained and published; logs in $runs/"
-exit $status
+source "$(dirname "$0")/lanes.sh"
+run_lanes train_weights.sh "$runs" lane_a lane_b
+echo "train_weights.sh: every model trained and published; logs in $runs/"

@@ -43,7 +43,7 @@ def test_train_weights_runs_on_a_fresh_clone_and_publishes(tmp_path):
 def test_train_weights_fails_loudly_when_a_training_fails(tmp_path):
     done = _run(tmp_path, fail_on="gonet")
     assert done.returncode != 0
-    assert "lane b failed" in done.stderr and "stub: gonet fails" in done.stderr
+    assert "lane_b failed" in done.stderr and "stub: gonet fails" in done.stderr
     calls = (tmp_path / "calls.txt").read_text().splitlines()
     assert not any(c.split()[1] == "ed" for c in calls)  # lane b stopped at its failure
     assert any(c.split()[1] == "dnet-ed+s" for c in calls)  # lane a finished
@@ -73,3 +73,30 @@ def test_train_rl_runs_every_method_and_seed_then_compares(tmp_path):
                     ("oracle", False, "0")]
     assert calls[-1] == ["train-rl", "--compare", "--out", "rl"]
     assert all("--out" in c and c[c.index("--out") + 1] == "rl" for c in calls)
+
+
+def test_interrupting_a_pipeline_stops_its_lanes(tmp_path):
+    """A TERM to train_rl.sh stops the trainings its lanes run, so a rerun never races one."""
+    import signal
+    import time
+
+    stub_dir = tmp_path / "bin"
+    stub_dir.mkdir()
+    (stub_dir / "vunet-gym").write_text('#!/usr/bin/env bash\necho $$ >> "$PIDS"\nsleep 60\n')
+    (stub_dir / "vunet-gym").chmod(0o755)
+    pids = tmp_path / "pids.txt"
+    env = {**os.environ, "PATH": f"{stub_dir}:{os.environ['PATH']}", "PIDS": str(pids)}
+    script = subprocess.Popen(["bash", str(SCRIPTS / "train_rl.sh"), "rl"], cwd=tmp_path, env=env,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 20
+    while (not pids.exists() or len(pids.read_text().split()) < 2) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    running = [int(p) for p in pids.read_text().split()]
+    assert len(running) == 2  # one training per lane
+    script.send_signal(signal.SIGTERM)
+    assert script.wait(timeout=20) != 0
+    time.sleep(0.5)
+    for pid in running:  # gone, or a zombie nobody has reaped yet
+        status = Path(f"/proc/{pid}/status")
+        state = status.read_text().split("State:")[1].split()[0] if status.exists() else "gone"
+        assert state in ("gone", "Z"), f"training {pid} outlived its pipeline ({state})"

@@ -39,6 +39,8 @@ def test_shielded_ppo_runs_resumes_and_is_deterministic(tmp_path):
         assert (tmp_path / "a" / name).exists()
     longer = train_rl(RLConfig(**{**cfg.__dict__, "steps": 256}), progress=False)
     assert longer["timesteps"] == 256 and longer["episodes"] > summary["episodes"]
+    assert longer["seconds"] > summary["seconds"]  # the wall time adds up over invocations
+    assert train_rl(RLConfig(**{**cfg.__dict__, "steps": 256}), progress=False) == longer
     twin = train_rl(RLConfig(**{**cfg.__dict__, "out": str(tmp_path / "b")}), progress=False)
     assert twin["cumulative_cost"] == summary["cumulative_cost"]
     a = read_log(tmp_path / "a" / "depth-seed0" / "log.csv")[: summary["episodes"]]

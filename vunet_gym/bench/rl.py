@@ -43,9 +43,11 @@ def bench_rl(envs: int = 8, steps: int = 30, shield: str = "floor", seed: int = 
     if envs < 1 or steps < 2:
         raise ValueError(f"need envs >= 1 and steps >= 2, got envs={envs}, steps={steps}")
     cfg = RLConfig(shield=shield, seed=seed)
-    raw = [make_task_env(cfg) for _ in range(envs)]
-    bare = [make_task_env(RLConfig(shield="none", seed=seed)) for _ in range(envs)]
+    raw, bare = [], []
     try:
+        for _ in range(envs):
+            raw.append(make_task_env(cfg))
+            bare.append(make_task_env(RLConfig(shield="none", seed=seed)))
         plain = DummyVecEnv([lambda e=e: e for e in raw])
         args = {**shield_kwargs(cfg), **kwargs}
         batched = VecShield(plain, shield, **args)
@@ -78,5 +80,6 @@ def format_bench_rl(r: dict[str, Any]) -> str:
             f"  shield per env  {r['shielded_steps_per_s']:.1f} env-steps/s\n"
             f"  batched shield  {r['batched_steps_per_s']:.1f} env-steps/s "
             f"({r['batched_vs_unshielded']:.2f} of unshielded, "
-            f"{r['batched_vs_camera_free']:.2f} without its camera, target >= 0.33; "
+            f"{r['batched_vs_camera_free']:.2f} of unshielded without the camera; target "
+            f">= 0.33 of either; "
             f"x{r['batched_vs_shielded']:.2f} per-env)")

@@ -265,8 +265,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     bench = sub.add_parser("bench", help="benchmarks that print their figures")
     bench.add_argument("what", choices=["world", "data", "shield", "rl"],
-                       help="rl: train-rl's env-steps/s over --envs sub-envs unshielded, with a "
-                       "floor shield per sub-env and with one batched vector shield; "
+                       help="rl: train-rl's env-steps/s over --envs sub-envs unshielded (with and "
+                       "without the camera), with a floor shield per sub-env and with one "
+                       "batched vector shield; "
                        "world: camera frame time and step rate; data: generation rate; "
                        "shield: one shield decision's latency")
     bench.add_argument("--episodes", type=int, default=4,

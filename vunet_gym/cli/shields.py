@@ -98,8 +98,8 @@ def _train_rl(args: argparse.Namespace) -> None:
           f"during training; success {s['training_success_rate_last_20pct']:.0%} (last 20 % of "
           f"training), {s['eval']['success_rate']:.0%} on {s['eval']['episodes']} held-out "
           f"episodes")
-    print(f"log: {args.out}/{s['run']}/log.csv; comparison: {args.out}/train_rl.md and "
-          f"{args.out}/train_rl.png")
+    print(f"log: {args.out}/{s['run']}/log.csv; comparison: {args.out}/train_rl.md, .json "
+          f"and .png")
 
 
 def _teleop(args: argparse.Namespace) -> None:
@@ -191,7 +191,8 @@ def add_shield_commands(sub: argparse._SubParsersAction) -> None:
     rl.add_argument("--lambda-lr", type=float, default=0.05,
                     help="PPO-Lag: lambda's step per unit of excess episode cost (default: 0.05)")
     rl.add_argument("--out", default="out/rl",
-                    help="runs go in OUT/<shield>-seed<seed>/ (default: out/rl). A rerun "
+                    help="runs go in OUT/<method>-seed<seed>/ (<shield>, or "
+                    "<shield>-lagrangian for PPO-Lag; default: out/rl). A rerun "
                     "resumes from "
                     "OUT/<run>/state.json and the model-<steps>.zip it names; SB3's "
                     "PPO.load unpickles that file, so point --out only at runs of your own: a "

@@ -62,6 +62,9 @@ def future_map_iou(root: str, vunet: VUNet, floornet: FloorNet, kinds: tuple[str
     Returns ``{"frames": n, "real": IoU at k = 0, way: [IoU k=1..steps] for each way}`` (no
     ``"future"`` without ``floornet_future``).
     """
+    if floornet_future is not None and floornet_future.steps < steps + 1:
+        raise ValueError(f"{steps} steps need a FloorNet-future of >= {steps + 1} maps; this one "
+                         f"gives {floornet_future.steps}")
     lens = fisheye_directions(floornet.image_size)[1]
     ways = WAYS if floornet_future is not None else WAYS[:-1]
     sums = {w: np.zeros((steps, 2)) for w in ways} | {"real": np.zeros((1, 2))}

@@ -16,10 +16,10 @@ folder (default: the shipped ones). Conventions:
 - GONet-t (when ``gonet-t.safetensors`` is in the weights folder): the same targets scored at
   frame t after the LSTM ran over frames t-5 .. t from a fresh state.
 - FloorNet (when ``floornet.safetensors`` is there): the same targets scored by FloorNet's map
-  of the frame (real, or VUNet's k-step prediction) over the one-bit label's own footprint
+  of the frame (real, or VUNet's k-step prediction, or its maps of the real frames t-k-1, t-k
+  moved along VUNet's grids: :meth:`VUNet.warp_maps`) over the one-bit label's own footprint
   (:func:`vunet_gym.models.footprint.label_mask`); and the per-step IoU of the future floor
-  maps, FloorNet on VUNet's frames against the current map warped
-  (:mod:`vunet_gym.evaluation.floor_maps`).
+  maps each way (:mod:`vunet_gym.evaluation.floor_maps`).
 - Floor geometry: the target frame t's label footprint placed by geometry in frame t - k's view
   (the rectangle ahead of the pose the k commanded twists reach) and scored on FloorNet's map of
   frame t - k (one-frame), or on the two-frame FloorNet's map of k periods ahead (future, when
@@ -384,7 +384,8 @@ def format_tables(results: dict) -> str:
         lines += ["", "vunet: FloorNet on VUNet's frames; grid: FloorNet's maps of the real frames "
                   "moved along VUNet's grids and masks; warp: the real map reprojected, a static "
                   "world; future: FloorNet-future, in frame t's view against the label of t + k "
-                  "reprojected there (only pixels t + k sees)."]
+                  "reprojected there (only pixels t + k sees). k = 0 is the one-frame FloorNet "
+                  "on the real frame in every row."]
     if results.get("floor_geometry"):
         lines += ["", "### Floor maps of the frame k steps before, the label's footprint placed "
                   "by geometry (same picks)", "",

@@ -24,10 +24,12 @@ multiplier at the episode's end, 0 without)), ``tb/`` (TensorBoard: PPO's losses
 rollout, the means of its ended episodes and lambda, and the held-out evaluations),
 ``eval.csv`` (``timesteps``, ``success_rate``, ``cost_per_episode``, ``episodes``: the
 deterministic policy on held-out buildings every ``eval_every`` steps and at each run's end),
-``summary.json`` and the checkpoint,
+``summary.json`` (written at the run's end: totals, the last evaluation, ``seconds``, the run's
+wall time over every invocation, evaluations included, and ``steps_per_s`` over it; rerunning a
+finished run changes nothing) and the checkpoint,
 written at the first rollout start (after PPO's update) past each ``checkpoint_every`` steps;
 rerunning the same command resumes from it. The checkpoint is ``model-<timesteps>.zip`` plus
-``state.json`` (rows, cumulative cost, lambda), which names that file and its SHA-256: the model
+``state.json`` (rows, cumulative cost, lambda, wall time), which names that file and its SHA-256: the model
 is written first under its own name, then ``state.json`` atomically, then older models are
 deleted, so a kill at any point leaves a state and the model it names. On resume the model's
 digest must match (``PPO.load`` unpickles, so only a file this code wrote for this state is
@@ -417,7 +419,7 @@ def train_rl(cfg: RLConfig, progress: bool = True) -> dict[str, Any]:
     os.makedirs(run_dir, exist_ok=True)
     rows: list[dict[str, Any]] = []
     evals: list[dict[str, Any]] = []
-    cumulative = 0.0
+    cumulative, seconds_before = 0.0, 0.0
     checkpoint_found = load_checkpoint(run_dir)
     venv = make_training_venv(cfg)
     penalty = None
@@ -432,6 +434,7 @@ def train_rl(cfg: RLConfig, progress: bool = True) -> dict[str, Any]:
             raise ValueError(f"{run_dir} holds a run made with {state['config']}: use another "
                              f"--out (only {', '.join(RESUMABLE)} may change on resume)")
         rows, cumulative, evals = state["rows"], state["cumulative_cost"], state.get("evals", [])
+        seconds_before = state.get("seconds", 0.0)
         for row in rows:
             row.setdefault("lambda", 0.0)  # rows logged before PPO-Lag existed
         if penalty is not None:
@@ -443,12 +446,16 @@ def train_rl(cfg: RLConfig, progress: bool = True) -> dict[str, Any]:
                     seed=cfg.seed, device="cpu", verbose=0, tensorboard_log=tensorboard)
     logger = EpisodeLogger(rows, cumulative, penalty)
 
+    def seconds() -> float:
+        """Wall time of the run so far, over every invocation (checkpoints keep it)."""
+        return seconds_before + time.perf_counter() - start
+
     def checkpoint() -> None:
         save_checkpoint(model, run_dir, {"config": asdict(cfg),
                                          "timesteps": model.num_timesteps, "rows": rows,
                                          "cumulative_cost": logger.cumulative,
                                          "lambda": penalty.lam if penalty else 0.0,
-                                         "evals": evals})
+                                         "evals": evals, "seconds": seconds()})
         _write_csv(os.path.join(run_dir, "log.csv"), rows, LOG_FIELDS)
         _write_csv(os.path.join(run_dir, "eval.csv"), evals, EVAL_FIELDS)
 
@@ -462,8 +469,14 @@ def train_rl(cfg: RLConfig, progress: bool = True) -> dict[str, Any]:
             model.logger.record(f"eval/{key}", result[key])
         return result
 
-    start, done_before = time.perf_counter(), model.num_timesteps
+    start = time.perf_counter()
     remaining = cfg.steps - model.num_timesteps
+    summary_path = os.path.join(run_dir, "summary.json")
+    if remaining <= 0 and evals and evals[-1]["timesteps"] == model.num_timesteps \
+            and os.path.exists(summary_path):  # a rerun of a finished run changes nothing
+        venv.close()
+        with open(summary_path) as f:
+            return json.load(f)
     try:
         if remaining > 0:
             callbacks = [logger, Every(cfg.checkpoint_every, checkpoint)]
@@ -474,8 +487,7 @@ def train_rl(cfg: RLConfig, progress: bool = True) -> dict[str, Any]:
                                           f"PPO {run_name(cfg)}"))
             model.learn(remaining, callback=CallbackList(callbacks), reset_num_timesteps=False,
                         tb_log_name="ppo")
-        seconds = time.perf_counter() - start
-        done = evals and evals[-1]["timesteps"] == model.num_timesteps  # a rerun of a done run
+        done = evals and evals[-1]["timesteps"] == model.num_timesteps  # killed after its eval
         final = evals[-1] if done else evaluate(False)
         checkpoint()
     finally:
@@ -487,9 +499,10 @@ def train_rl(cfg: RLConfig, progress: bool = True) -> dict[str, Any]:
         "cumulative_cost": logger.cumulative, "lambda": penalty.lam if penalty else 0.0,
         "training_success_rate_last_20pct": float(np.mean([r["success"] for r in recent]))
         if rows else 0.0,
-        "steps_per_s": (model.num_timesteps - done_before) / seconds if seconds > 0 else None,
+        "seconds": seconds(),
+        "steps_per_s": model.num_timesteps / seconds() if seconds() > 0 else None,
         "eval": final,
     }
-    write_json(os.path.join(run_dir, "summary.json"), summary)
+    write_json(summary_path, summary)
     compare_runs(cfg.out)
     return summary

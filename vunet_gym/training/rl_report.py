@@ -2,7 +2,7 @@
 (cumulative training cost and held-out success against env steps, mean and min-max band over
 each method's seeds) and ``OUT/train_rl.md`` / ``.json`` (the table at equal steps).
 
-A run is ``OUT/<method>-seed<seed>/`` with ``log.csv`` (one row per training episode),
+A run is ``OUT/<method>-seed<seed>/`` (other folders are ignored) with ``log.csv`` (one row per training episode),
 ``eval.csv`` (held-out evaluations) and ``summary.json`` (written when the run ends; runs still
 going are left out). Cost is compared at the fewest steps any finished run reached.
 """
@@ -43,7 +43,8 @@ def load_runs(out: str) -> dict[str, list[dict[str, Any]]]:
     for name in sorted(os.listdir(out)) if os.path.isdir(out) else ():
         run_dir = os.path.join(out, name)
         paths = {f: os.path.join(run_dir, f) for f in ("summary.json", "log.csv", "eval.csv")}
-        if not (os.path.exists(paths["summary.json"]) and os.path.exists(paths["log.csv"])):
+        if not (_SEED.search(name) and os.path.exists(paths["summary.json"])
+                and os.path.exists(paths["log.csv"])):
             continue
         with open(paths["summary.json"]) as f:
             summary = json.load(f)
@@ -63,9 +64,10 @@ def _spread(values: list[float]) -> dict[str, float]:
 
 
 def summarize(methods: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
-    """Per method at equal steps: cumulative cost, training success in the last 20 % of
-    episodes, final held-out success and cost per episode, env-steps/s; each as mean, std, min
-    and max over the seeds, plus the cost ratio to the unshielded method ("none")."""
+    """Per method: cumulative cost at the fewest steps any run reached ("equal steps"), and at
+    each run's end the training success in its last 20 % of episodes, the last held-out
+    success and cost per episode and env-steps/s; each as mean, std, min and max over the
+    seeds, plus the cost ratio to the unshielded method ("none")."""
     equal = min(r["summary"]["timesteps"] for runs in methods.values() for r in runs)
     table = {}
     for method, runs in methods.items():
@@ -79,7 +81,7 @@ def summarize(methods: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
             "eval_success": _spread([x["eval"]["success_rate"] for x in s]),
             "eval_cost_per_episode": _spread([x["eval"]["cost_per_episode"] for x in s]),
             "eval_episodes": s[0]["eval"]["episodes"],
-            "steps_per_s": _spread([x["steps_per_s"] or 0.0 for x in s]),
+            "steps_per_s": _spread([x["steps_per_s"] for x in s if x["steps_per_s"]] or [0.0]),
         }
     base = table.get("none", {}).get("cost_at_equal_steps", {}).get("mean")
     for row in table.values():
@@ -88,9 +90,9 @@ def summarize(methods: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
     return {"equal_steps": equal, "methods": table}
 
 
-def _band(ax, x, curves: np.ndarray, label: str) -> None:
+def _band(ax, x, curves: np.ndarray, label: str, **style) -> None:
     mean = curves.mean(axis=0)
-    (line,) = ax.plot(x, mean, label=f"{label} ({len(curves)} seed{'s' * (len(curves) > 1)})")
+    (line,) = ax.plot(x, mean, **style, label=f"{label} ({len(curves)} seed{'s' * (len(curves) > 1)})")
     if len(curves) > 1:
         ax.fill_between(x, curves.min(axis=0), curves.max(axis=0), color=line.get_color(),
                         alpha=0.2, lw=0)
@@ -115,7 +117,7 @@ def plot(methods: dict[str, list[dict[str, Any]]], equal: int, path: str) -> str
             curves = np.array([[next(e["success_rate"] for e in r["evals"]
                                      if int(e["timesteps"]) == t) for t in shared]
                                for r in runs])
-            _band(ax_succ, shared, curves, method)
+            _band(ax_succ, shared, curves, method, marker="o")
     ax_cost.set(xlabel="env steps", ylabel="cumulative collisions + falls",
                 title="cost during training", yscale="symlog")
     ax_succ.set(xlabel="env steps", ylabel="success rate", ylim=(-0.02, 1.02),
@@ -142,7 +144,8 @@ def compare_runs(out: str) -> dict[str, Any]:
     summary = summarize(methods)
     equal = summary["equal_steps"]
     figure = plot(methods, equal, os.path.join(out, "train_rl.png"))
-    lines = [f"# Shielded PPO, compared at {equal} env steps (mean, min-max over seeds)", "",
+    lines = [f"# Shielded PPO: cumulative cost at {equal} env steps, the rest at each run's end "
+             "(mean, min-max over seeds)", "",
              "| method | seeds | cumulative cost | vs none | training success (last 20 %) | "
              "held-out success | held-out cost / episode | env-steps/s |",
              "|---|---|---|---|---|---|---|---|"]
