@@ -258,14 +258,15 @@ def evaluate(root: str, out: str, weights_dir: Path = WEIGHTS_DIR, per_class: in
     vunet = models.predictor("snet", "dnet")
     for name, by_k in trav.items():
         rows_k = {}
+        frames = {k: predict(vunet, t)[:, -1] for k, t in by_k.items()}  # frame t, k steps ahead
         for k, t in by_k.items():
-            p = models.gonet.traversability(predict(vunet, t)[:, -1])
+            p = models.gonet.traversability(frames[k])
             missed = float(np.mean(p[~t.labels] > 0.7)) if (~t.labels).any() else float("nan")
             rows_k[k] = {"accuracy": _accuracy(p, t.labels), "missed_untraversable_p07": missed}
         results["future"][name] = rows_k
         if models.floornet is not None:
             results["floornet_future"][name] = {
-                k: _accuracy(models.floor_traversability(predict(vunet, t)[:, -1]), t.labels)
+                k: _accuracy(models.floor_traversability(frames[k]), t.labels)
                 for k, t in by_k.items()}
             results["floornet_grid"][name] = {
                 k: _accuracy(label_scores(grid_floor_maps(vunet, models.floornet, t)), t.labels)
