@@ -9,7 +9,7 @@ import pytest
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import vunet_gym  # noqa: F401  (registers the ids)
-from vunet_gym.training.rl import RLConfig, make_rl_env, train_rl
+from vunet_gym.training.rl import RLConfig, make_rl_env, run_name, train_rl
 
 TINY = {"buildings": (3,), "n_steps": 64, "batch_size": 32, "checkpoint_every": 64,
         "eval_episodes": 1, "max_episode_steps": 25}
@@ -23,6 +23,13 @@ def test_policy_observation_passes_the_checker():
     assert obs.shape == env.observation_space.shape and env.observation_space.contains(obs)
     assert obs[5:].min() >= 0.0 and obs[5:].max() <= 1.0  # the range scan
     env.close()
+
+
+def test_run_names_keep_methods_apart():
+    assert run_name(RLConfig(shield="floor", seed=2)) == "floor-seed2"
+    assert run_name(RLConfig(lagrangian=True)) == "none-lagrangian-seed0"
+    assert run_name(RLConfig(shield="floor", intervention_penalty=0.1)) == \
+        "floor-penalty0.1-seed0"
 
 
 def read_log(path):

@@ -15,8 +15,9 @@ also penalised by lambda * cost per step (``VecCostPenalty``), and after each ro
 max(0, lambda + ``lambda_lr`` * (mean cost of the episodes that ended in it - ``cost_limit``))
 (unchanged when none ended); the rollout was collected under the previous lambda.
 
-Per run, under ``OUT/<run>/`` (``run_name``: the shield, ``-lagrangian`` for PPO-Lag, and the
-seed, e.g. ``floor-seed0``):
+Per run, under ``OUT/<run>/`` (``run_name``: the shield, ``-lagrangian`` for PPO-Lag,
+``-penalty<p>`` for an intervention penalty, and the seed, e.g. ``floor-seed0``,
+``floor-penalty0.1-seed0``):
 ``log.csv`` (one row per episode: ``timesteps``, ``episode``, ``return`` (the reward trained on,
 penalties included), ``length``, ``success``, ``cost`` (collisions + falls),
 ``cumulative_cost``, ``interventions``, ``failures`` (shield fail-safe stops), ``lambda`` (PPO-Lag's
@@ -186,8 +187,10 @@ class RLConfig:
 
 
 def method_name(cfg: RLConfig) -> str:
-    """What a run compares: the shield, with ``-lagrangian`` for PPO-Lag."""
-    return f"{cfg.shield}-lagrangian" if cfg.lagrangian else cfg.shield
+    """What a run compares: the shield, with ``-lagrangian`` for PPO-Lag and ``-penalty<p>``
+    for a nonzero intervention penalty."""
+    name = f"{cfg.shield}-lagrangian" if cfg.lagrangian else cfg.shield
+    return f"{name}-penalty{cfg.intervention_penalty:g}" if cfg.intervention_penalty else name
 
 
 def run_name(cfg: RLConfig) -> str:
