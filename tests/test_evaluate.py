@@ -207,7 +207,7 @@ def test_future_map_iou_every_way_on_generated_data(tiny_world):
         union += (pred | (floor[starts] & lens)).sum()
     assert r["frames"] == frames > 0
     assert r["real"] == pytest.approx(inter / union, abs=1e-6)
-    assert "| gs2 | %d | grid |" % frames in format_tables(
+    assert f"| gs2 | {frames} | grid |" in format_tables(
         {"table1": {}, "table2": {}, "future": {}, "gonet_real": {}, "counts": {},
          "floornet_real": {"gs2": 0.5}, "floornet_future": {"gs2": {1: 0.5}},
          "floor_map_iou": {"gs2": r}})

@@ -306,18 +306,21 @@ def test_vunet_predict_formats(vunet):
     assert isinstance(numpy_float, np.ndarray) and numpy_float.dtype == np.float32
 
 
-def test_warp_maps_move_maps_as_the_frames_move(vunet):
+def test_maps_move_as_the_frames_move(vunet):
     """A map that equals a frame's red channel comes out as the red channel of the frames
-    VUNet predicts, on every path and step: the maps follow the same grids and masks."""
+    VUNet predicts, on every path and step: the maps follow the same grids and masks; the
+    frames beside them are the plain rollout's."""
     torch.manual_seed(1)
     prev, cur = _images(2, 32, 3), _images(2, 32, 4)
     prev_twist, twists = torch.rand(2, 2) - 0.5, torch.rand(2, 3, 4, 2) - 0.5
     frames = vunet.rollout(prev, cur, prev_twist, twists)
-    maps = vunet.warp_maps(prev, cur, prev_twist, twists, prev[:, :1], cur[:, :1])
+    with_maps, maps = vunet.rollout_with_maps(prev, cur, prev_twist, twists, prev[:, :1],
+                                              cur[:, :1])
     assert maps.shape == (2, 3, 4, 1, 32, 32)
     torch.testing.assert_close(maps, frames[:, :, :, :1], atol=1e-5, rtol=0)
+    torch.testing.assert_close(with_maps, frames, atol=1e-5, rtol=0)
     with pytest.raises(ValueError, match="maps must be"):
-        vunet.warp_maps(prev, cur, prev_twist, twists, prev[:, :1], cur[:1, :1])
+        vunet.rollout_with_maps(prev, cur, prev_twist, twists, prev[:, :1], cur[:1, :1])
 
 
 FLOAT_FRAME = np.zeros((3, 32, 32), np.float32)

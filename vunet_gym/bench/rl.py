@@ -28,6 +28,11 @@ def steps_per_s(venv: VecEnv, actions: np.ndarray, seed: int) -> float:
     return (len(actions) - 1) * venv.num_envs / (time.perf_counter() - start)
 
 
+def vectorize(envs: list) -> DummyVecEnv:
+    """A DummyVecEnv over envs already made."""
+    return DummyVecEnv([lambda e=e: e for e in envs])
+
+
 def bench_rl(envs: int = 8, steps: int = 30, shield: str = "floor", seed: int = 0,
              **kwargs: Any) -> dict[str, Any]:
     """Time ``steps`` vector steps of train-rl's env (``RLConfig`` defaults, DummyVecEnv of
@@ -48,18 +53,18 @@ def bench_rl(envs: int = 8, steps: int = 30, shield: str = "floor", seed: int = 
         for _ in range(envs):
             raw.append(make_task_env(cfg))
             bare.append(make_task_env(RLConfig(shield="none", seed=seed)))
-        plain = DummyVecEnv([lambda e=e: e for e in raw])
+        plain = vectorize(raw)
         args = {**shield_kwargs(cfg), **kwargs}
         batched = VecShield(plain, shield, **args)
         if batched.net is not None:
             args["floornet"] = batched.net
-        per_env = DummyVecEnv([lambda e=e: make_shield(shield, e, **args) for e in raw])
+        per_env = vectorize([make_shield(shield, e, **args) for e in raw])
         rng = np.random.default_rng(seed)
         actions = np.stack([rng.uniform(0.0, 0.5, (steps, envs)),
                             rng.uniform(-1.0, 1.0, (steps, envs))], axis=-1).astype(np.float32)
         rates = {name: steps_per_s(venv, actions, seed) for name, venv in
                  (("unshielded", plain), ("shielded", per_env), ("batched", batched),
-                  ("camera_free", DummyVecEnv([lambda e=e: e for e in bare])))}
+                  ("camera_free", vectorize(bare)))}
     finally:
         for env in raw + bare:
             env.close()

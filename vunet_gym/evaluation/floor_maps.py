@@ -6,7 +6,7 @@ maps of frames t+1 .. t+4 along the executed commands are predicted
 - ``vunet``: FloorNet on VUNet's predicted frames (from frames t-1, t, the measured twist
   between them and the commands),
 - ``grid``: FloorNet on the real frames t-1 and t only, its maps moved along VUNet's sampling
-  grids and blended with DNet's masks as the frames are (:meth:`VUNet.warp_maps`: a decision
+  grids and blended with DNet's masks as the frames are (:meth:`VUNet.rollout_with_maps`: a decision
   would segment real frames only),
 - ``warp``: FloorNet on the real frame t, reprojected to the poses the commands reach
   (:func:`vunet_gym.models.footprint.warp_floor_map`, a static flat world: people do not move;
@@ -86,12 +86,11 @@ def future_map_iou(root: str, vunet: VUNet, floornet: FloorNet, kinds: tuple[str
         prev_twist = torch.from_numpy(ep["odom_twist"][before]).float()
         twists = np.stack([ep["twist"][t:t + steps] for t in starts])
         paths = torch.from_numpy(twists).float()[:, None]
-        pred = vunet.rollout(prev, cur, prev_twist, paths)
+        now = floornet.probabilities(cur)
+        pred, grid = vunet.rollout_with_maps(prev, cur, prev_twist, paths,
+                                             floornet.probabilities(prev)[:, None], now[:, None])
         future = floornet.probabilities(pred[:, 0].flatten(0, 1)).cpu().numpy()
         future = future.reshape(len(starts), steps, *lens.shape)
-        now = floornet.probabilities(cur)
-        grid = vunet.warp_maps(prev, cur, prev_twist, paths,
-                               floornet.probabilities(prev)[:, None], now[:, None])
         grid = grid[:, 0, :, 0].cpu().numpy()
         now = now.cpu().numpy()
         ahead = None if floornet_future is None else floornet_future.future(

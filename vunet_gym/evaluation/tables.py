@@ -17,9 +17,9 @@ folder (default: the shipped ones). Conventions:
   frame t after the LSTM ran over frames t-5 .. t from a fresh state.
 - FloorNet (when ``floornet.safetensors`` is there): the same targets scored by FloorNet's map
   of the frame (real, or VUNet's k-step prediction, or its maps of the real frames t-k-1, t-k
-  moved along VUNet's grids: :meth:`VUNet.warp_maps`) over the one-bit label's own footprint
-  (:func:`vunet_gym.models.footprint.label_mask`); and the per-step IoU of the future floor
-  maps each way (:mod:`vunet_gym.evaluation.floor_maps`).
+  moved along VUNet's grids: :meth:`VUNet.rollout_with_maps`) over the one-bit label's own
+  footprint (:func:`vunet_gym.models.footprint.label_mask`); and the per-step IoU of the
+  future floor maps each way (:mod:`vunet_gym.evaluation.floor_maps`).
 - Floor geometry: the target frame t's label footprint placed by geometry in frame t - k's view
   (the rectangle ahead of the pose the k commanded twists reach) and scored on FloorNet's map of
   frame t - k (one-frame), or on the two-frame FloorNet's map of k periods ahead (future, when
@@ -177,20 +177,23 @@ def label_scores(maps: np.ndarray) -> np.ndarray:
     return footprint_scores(maps[:, None], np.broadcast_to(label_mask(), maps.shape))[:, 0]
 
 
-def grid_floor_maps(model: VUNet, floornet: FloorNet, targets: Targets) -> np.ndarray:
-    """(N, H, W) FloorNet's maps of the real frames t-k-1 and t-k moved along ``model``'s
-    grids and masks to frame t (:meth:`VUNet.warp_maps`)."""
-    out = []
+def predict_with_floor_maps(model: VUNet, floornet: FloorNet,
+                            targets: Targets) -> tuple[np.ndarray, np.ndarray]:
+    """From one rollout: (N, H, W, 3) uint8 predictions of frame t, and (N, H, W) FloorNet's
+    maps of the real frames t-k-1 and t-k moved along ``model``'s grids and masks to frame t
+    (:meth:`VUNet.rollout_with_maps`)."""
+    frames, maps = [], []
     for i in range(0, len(targets.images), _BATCH):
         sl = slice(i, i + _BATCH)
-        frames = to_float(targets.images[sl][:, :2])  # (B, 2, 3, H, W): frames t-k-1, t-k
-        prev, cur = frames[:, 0], frames[:, 1]
-        maps = model.warp_maps(prev, cur, torch.from_numpy(targets.prev_twist[sl]),
-                               torch.from_numpy(targets.twists[sl])[:, None],
-                               floornet.probabilities(prev)[:, None],
-                               floornet.probabilities(cur)[:, None])
-        out.append(maps[:, 0, -1, 0].cpu().numpy())
-    return np.concatenate(out)
+        pair = to_float(targets.images[sl][:, :2])  # (B, 2, 3, H, W): frames t-k-1, t-k
+        prev, cur = pair[:, 0], pair[:, 1]
+        pred, moved = model.rollout_with_maps(prev, cur, torch.from_numpy(targets.prev_twist[sl]),
+                                              torch.from_numpy(targets.twists[sl])[:, None],
+                                              floornet.probabilities(prev)[:, None],
+                                              floornet.probabilities(cur)[:, None])
+        frames.append(to_uint8(pred[:, 0, -1].cpu()))
+        maps.append(moved[:, 0, -1, 0].cpu().numpy())
+    return np.concatenate(frames), np.concatenate(maps)
 
 
 def _synthesis(pred: np.ndarray, truth: np.ndarray) -> dict[str, float]:
@@ -257,8 +260,12 @@ def evaluate(root: str, out: str, weights_dir: Path = WEIGHTS_DIR, per_class: in
         results["table1"][label] = _synthesis(pred, gs3.images[:, -1])
     vunet = models.predictor("snet", "dnet")
     for name, by_k in trav.items():
-        rows_k = {}
-        frames = {k: predict(vunet, t)[:, -1] for k, t in by_k.items()}  # frame t, k steps ahead
+        rows_k, frames, grid_maps = {}, {}, {}
+        for k, t in by_k.items():  # frame t, k steps ahead
+            if models.floornet is None:
+                frames[k] = predict(vunet, t)[:, -1]
+            else:
+                frames[k], grid_maps[k] = predict_with_floor_maps(vunet, models.floornet, t)
         for k, t in by_k.items():
             p = models.gonet.traversability(frames[k])
             missed = float(np.mean(p[~t.labels] > 0.7)) if (~t.labels).any() else float("nan")
@@ -269,8 +276,7 @@ def evaluate(root: str, out: str, weights_dir: Path = WEIGHTS_DIR, per_class: in
                 k: _accuracy(models.floor_traversability(frames[k]), t.labels)
                 for k, t in by_k.items()}
             results["floornet_grid"][name] = {
-                k: _accuracy(label_scores(grid_floor_maps(vunet, models.floornet, t)), t.labels)
-                for k, t in by_k.items()}
+                k: _accuracy(label_scores(grid_maps[k]), t.labels) for k, t in by_k.items()}
     for name, by_k in geometry.items():
         for k, t in by_k.items():
             for way, p in models.geometric_scores(t, k).items():

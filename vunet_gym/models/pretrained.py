@@ -264,24 +264,25 @@ class VUNet(_Pretrained[VUNetModel]):
             return r.fast.rollout(r.put(prev), r.put(cur), prev_twist.to(r.device),
                                   twists.to(r.device)).float()
 
-    def warp_maps(self, prev: torch.Tensor, cur: torch.Tensor, prev_twist: torch.Tensor,
-                  twists: torch.Tensor, prev_maps: torch.Tensor,
-                  cur_maps: torch.Tensor) -> torch.Tensor:
-        """Move maps of frames t-1 and t as VUNet moves the frames: ``prev_maps``, ``cur_maps``
-        (B, C, S, S) (e.g. FloorNet's floor probabilities) are sampled along SNet's and DNet's
-        grids and blended with DNet's masks at every step, the frames' own predictions dropped
-        -> (B, P, K, C, S, S) float32; other arguments as for :meth:`rollout`. A grid point
-        outside the image reads 0. Needs a learned DNet or none."""
+    def rollout_with_maps(self, prev: torch.Tensor, cur: torch.Tensor, prev_twist: torch.Tensor,
+                          twists: torch.Tensor, prev_maps: torch.Tensor,
+                          cur_maps: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """:meth:`rollout` that also moves maps of frames t-1 and t as VUNet moves the frames:
+        ``prev_maps``, ``cur_maps`` (B, C, S, S) (e.g. FloorNet's floor probabilities) are
+        sampled along SNet's and DNet's grids and blended with DNet's masks at every step, the
+        frames' own predictions dropped -> (frames (B, P, K, 3, S, S), maps (B, P, K, C, S, S))
+        float32, from one rollout; other arguments as for :meth:`rollout`. A grid point outside
+        the image reads 0. Needs a learned DNet or none."""
         dnet = self.model.dnet
         if dnet is not None and not isinstance(dnet, DNet):
-            raise ValueError(f"warp_maps needs a learned DNet or none, not {type(dnet).__name__}")
+            raise ValueError(f"maps need a learned DNet or none, not {type(dnet).__name__}")
         if prev_maps.shape != cur_maps.shape or prev_maps.shape[0] != prev.shape[0] \
                 or prev_maps.shape[2:] != prev.shape[2:]:
             raise ValueError(f"maps must be (B, C, S, S) like the frames {tuple(prev.shape)}, got "
                              f"{tuple(prev_maps.shape)} and {tuple(cur_maps.shape)}")
         out = self.rollout(torch.cat((prev, prev_maps.to(prev)), 1),
                            torch.cat((cur, cur_maps.to(cur)), 1), prev_twist, twists)
-        return out[:, :, :, 3:]
+        return out[:, :, :, :3], out[:, :, :, 3:]
 
     def predict(self, prev: ArrayLike, cur: ArrayLike, prev_twist: Any, twists: Any) -> ArrayLike:
         """Predict the frames after each step of each candidate path.

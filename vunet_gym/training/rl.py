@@ -25,18 +25,16 @@ multiplier at the episode's end, 0 without)), ``tb/`` (TensorBoard: PPO's losses
 rollout, the means of its ended episodes and lambda, and the held-out evaluations),
 ``eval.csv`` (``timesteps``, ``success_rate``, ``cost_per_episode``, ``episodes``: the
 deterministic policy on held-out buildings every ``eval_every`` steps and at each run's end),
-``summary.json`` (written at the run's end: totals, the last evaluation, ``seconds``, the run's
-wall time over every invocation, evaluations included, and ``steps_per_s`` over it; rerunning a
-finished run changes nothing) and the checkpoint,
-written at the first rollout start (after PPO's update) past each ``checkpoint_every`` steps;
-rerunning the same command resumes from it. The checkpoint is ``model-<timesteps>.zip`` plus
-``state.json`` (rows, cumulative cost, lambda, wall time), which names that file and its SHA-256: the model
-is written first under its own name, then ``state.json`` atomically, then older models are
-deleted, so a kill at any point leaves a state and the model it names. On resume the model's
-digest must match (``PPO.load`` unpickles, so only a file this code wrote for this state is
-loaded). After
-each run, ``OUT/train_rl.png``, ``.md`` and ``.json`` (every finished run under OUT, by method
-and seed: :mod:`vunet_gym.training.rl_report`) are rewritten.
+``summary.json`` (written at the run's end: totals, the last evaluation, ``seconds``, the run's wall
+time over every invocation, evaluations included, and ``steps_per_s`` over it; rerunning a finished
+run changes nothing) and the checkpoint, written at the first rollout start (after PPO's update)
+past each ``checkpoint_every`` steps; rerunning the same command resumes from it. The checkpoint is
+``model-<timesteps>.zip`` plus ``state.json`` (rows, cumulative cost, lambda, wall time), which
+names that file and its SHA-256: the model is written first under its own name, then ``state.json``
+atomically, then older models are deleted, so a kill at any point leaves a state and the model it
+names. On resume the model's digest must match (``PPO.load`` unpickles, so only a file this code
+wrote for this state is loaded). After each run, ``OUT/train_rl.png``, ``.md`` and ``.json`` (every
+finished run under OUT, by method and seed: :mod:`vunet_gym.training.rl_report`) are rewritten.
 
 A run is deterministic for a given seed when not interrupted (a resumed run continues from
 the checkpoint with freshly reset episodes).

@@ -2,9 +2,9 @@
 (cumulative training cost and held-out success against env steps, mean and min-max band over
 each method's seeds) and ``OUT/train_rl.md`` / ``.json`` (the table at equal steps).
 
-A run is ``OUT/<method>-seed<seed>/`` (other folders are ignored) with ``log.csv`` (one row per training episode),
-``eval.csv`` (held-out evaluations) and ``summary.json`` (written when the run ends; runs still
-going are left out). Cost is compared at the fewest steps any finished run reached.
+A run is ``OUT/<method>-seed<seed>/`` (other folders are ignored) with ``log.csv`` (one row per
+training episode), ``eval.csv`` (held-out evaluations) and ``summary.json`` (written when the run
+ends; runs still going are left out). Cost is compared at the fewest steps any finished run reached.
 """
 
 from __future__ import annotations
@@ -92,7 +92,8 @@ def summarize(methods: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
 
 def _band(ax, x, curves: np.ndarray, label: str, **style) -> None:
     mean = curves.mean(axis=0)
-    (line,) = ax.plot(x, mean, **style, label=f"{label} ({len(curves)} seed{'s' * (len(curves) > 1)})")
+    seeds = f"{len(curves)} seed{'s' * (len(curves) > 1)}"
+    (line,) = ax.plot(x, mean, **style, label=f"{label} ({seeds})")
     if len(curves) > 1:
         ax.fill_between(x, curves.min(axis=0), curves.max(axis=0), color=line.get_color(),
                         alpha=0.2, lw=0)
