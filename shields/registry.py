@@ -19,6 +19,9 @@ SHIELDS = {"floor": FloorShield, "vunet": VUNetShield, "vunet-gonet": vunet_gone
 FloorNet footprints; vunet-gonet: VUNet + GONet (the paper); vunet-t: VUNet + GONet-t."""
 
 
+CAMERA_FREE = ("none", "depth", "oracle")
+"""The shields (and "none") that read no camera image: depth and privileged state only."""
+
 PAPER_P_MIN = 0.5  # the paper's threshold: every shield's but FloorShield's default
 
 

@@ -9,7 +9,7 @@ import pytest
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import vunet_gym  # noqa: F401  (registers the ids)
-from vunet_gym.training.rl import RLConfig, make_rl_env, run_name, train_rl
+from vunet_gym.training.rl import RLConfig, make_rl_env, make_task_env, run_name, train_rl
 
 TINY = {"buildings": (3,), "n_steps": 64, "batch_size": 32, "checkpoint_every": 64,
         "eval_episodes": 1, "max_episode_steps": 25}
@@ -30,6 +30,16 @@ def test_run_names_keep_methods_apart():
     assert run_name(RLConfig(lagrangian=True)) == "none-lagrangian-seed0"
     assert run_name(RLConfig(shield="floor", intervention_penalty=0.1)) == \
         "floor-penalty0.1-seed0"
+
+
+def test_the_camera_is_rendered_only_for_shields_that_read_it():
+    for shield, has_image in (("none", False), ("oracle", False), ("depth", False),
+                              ("floor", True)):
+        env = make_task_env(RLConfig(shield=shield, **TINY))
+        assert ("image" in env.observation_space.spaces) == has_image, shield
+        obs, _ = env.reset(seed=0)
+        assert ("image" in obs) == has_image and "depth" in obs, shield
+        env.close()
 
 
 def read_log(path):

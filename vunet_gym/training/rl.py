@@ -199,9 +199,12 @@ def run_name(cfg: RLConfig) -> str:
 def make_task_env(cfg: RLConfig, split: str = "train") -> gym.Env:
     """The unshielded goal-reaching env of ``cfg`` (depth and, for a shield, camera observations;
     episodes of ``max_episode_steps``), on ``cfg.buildings`` or else the ``split`` buildings of
-    the default data sets. Without a shield nothing sees the camera, so it is not rendered."""
+    the default data sets. The camera is rendered only for a shield that reads it (not for
+    none, depth or oracle: ``shields.registry.CAMERA_FREE``)."""
+    from vunet_gym.shields.registry import CAMERA_FREE
+
     buildings = list(cfg.buildings) if cfg.buildings else split_buildings(split)
-    image_view = None if cfg.shield == "none" else "fisheye"
+    image_view = None if cfg.shield in CAMERA_FREE else "fisheye"
     return gym.make(SCENARIOS[cfg.scenario], buildings=buildings, depth=True,
                     image_view=image_view,
                     goal_distance=tuple(cfg.goal_distance),
