@@ -9,7 +9,14 @@ import pytest
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import vunet_gym  # noqa: F401  (registers the ids)
-from vunet_gym.training.rl import RLConfig, make_rl_env, make_task_env, run_name, train_rl
+from vunet_gym.training.rl import (
+    RLConfig,
+    claim_run,
+    make_rl_env,
+    make_task_env,
+    run_name,
+    train_rl,
+)
 
 TINY = {"buildings": (3,), "n_steps": 64, "batch_size": 32, "checkpoint_every": 64,
         "eval_episodes": 1, "max_episode_steps": 25}
@@ -69,7 +76,8 @@ def test_shielded_ppo_runs_resumes_and_is_deterministic(tmp_path):
 def test_a_kill_between_model_and_state_leaves_a_consistent_checkpoint(tmp_path, monkeypatch):
     """The model is written under its own name before state.json names it: a kill in between
     (simulated: state.json's write raises) leaves the previous state and the model it names,
-    and the resumed run continues from there."""
+    and the resumed run continues from there; the shorter run's summary is gone meanwhile
+    (the run is not finished), and ``out`` may be spelt another way on resume."""
     import vunet_gym.training.rl as rl
 
     cfg = RLConfig(shield="none", steps=64, out=str(tmp_path), **TINY)
@@ -90,11 +98,29 @@ def test_a_kill_between_model_and_state_leaves_a_consistent_checkpoint(tmp_path,
     monkeypatch.setattr(rl, "write_json", real)
     state = json.loads((run / "state.json").read_text())
     assert state == before and (run / state["model"]).is_file()  # the old pair, intact
-    resumed = train_rl(RLConfig(**{**cfg.__dict__, "steps": 128}), progress=False)
+    assert not (run / "summary.json").exists()
+    resumed = train_rl(RLConfig(**{**cfg.__dict__, "steps": 128, "out": f"{tmp_path}/"}),
+                       progress=False)
     assert resumed["timesteps"] == 128
     rows = read_log(run / "log.csv")
     assert [int(r["episode"]) for r in rows] == list(range(1, len(rows) + 1))  # no duplicates
     assert sorted(p.name for p in run.glob("model-*.zip")) == ["model-128.zip"]
+
+
+def test_a_run_folder_takes_one_process_and_one_config(tmp_path):
+    """Before anything is built: a second process on a run is refused, and so is another
+    config in the same folder, naming what differs."""
+    cfg = RLConfig(shield="floor", mode="early_warning", out=str(tmp_path), **TINY)
+    run = tmp_path / run_name(cfg)
+    run.mkdir()
+    lock = claim_run(cfg, str(run))
+    with pytest.raises(RuntimeError, match="another train-rl process"):
+        claim_run(cfg, str(run))
+    lock.close()
+    assert json.loads((run / "config.json").read_text())["mode"] == "early_warning"
+    with pytest.raises(ValueError, match=r"mode='early_warning' \(now 'multipath'\)"):
+        claim_run(RLConfig(**{**cfg.__dict__, "mode": "multipath"}), str(run))
+    claim_run(RLConfig(**{**cfg.__dict__, "steps": 10**6}), str(run)).close()  # resumable
 
 
 def test_resume_loads_only_the_model_its_state_names(tmp_path):
@@ -194,7 +220,8 @@ def test_compare_runs_groups_seeds_and_compares_at_equal_steps(tmp_path):
     assert report["equal_steps"] == 400
     none, floor = report["methods"]["none"], report["methods"]["floor"]
     assert none["seeds"] == [0, 1] and floor["seeds"] == [0]
-    assert none["cost_at_equal_steps"] == {"mean": 3.5, "std": 0.5, "min": 3.0, "max": 4.0}
+    assert none["cost_at_equal_steps"] == {"mean": 3.5, "std": pytest.approx(0.5 ** 0.5),
+                                           "min": 3.0, "max": 4.0}  # the sample std
     assert floor["cost_at_equal_steps"]["mean"] == 1.0
     assert floor["cost_vs_none"] == 1.0 / 3.5
     assert none["eval_success"]["mean"] == 0.5

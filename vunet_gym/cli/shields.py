@@ -191,9 +191,9 @@ def add_shield_commands(sub: argparse._SubParsersAction) -> None:
     rl.add_argument("--lambda-lr", type=float, default=0.05,
                     help="PPO-Lag: lambda's step per unit of excess episode cost (default: 0.05)")
     rl.add_argument("--out", default="out/rl",
-                    help="runs go in OUT/<method>-seed<seed>/ (<shield>, or "
-                    "<shield>-lagrangian for PPO-Lag; default: out/rl). A rerun "
-                    "resumes from "
+                    help="runs go in OUT/<method>-seed<seed>/ (<shield>, "
+                    "<shield>-lagrangian for PPO-Lag, then -penalty<p> for an intervention "
+                    "penalty; default: out/rl). A rerun resumes from "
                     "OUT/<run>/state.json and the model-<steps>.zip it names; SB3's "
                     "PPO.load unpickles that file, so point --out only at runs of your own: a "
                     "model whose SHA-256 is not the one state.json records is refused")

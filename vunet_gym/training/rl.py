@@ -37,12 +37,15 @@ wrote for this state is loaded). After each run, ``OUT/train_rl.png``, ``.md`` a
 finished run under OUT, by method and seed: :mod:`vunet_gym.training.rl_report`) are rewritten.
 
 A run is deterministic for a given seed when not interrupted (a resumed run continues from
-the checkpoint with freshly reset episodes).
+the checkpoint with freshly reset episodes, seeded by ``seed`` plus the checkpoint's timesteps,
+so it does not replay the start's). One process at a time trains a run: its folder is locked
+(``.lock``), and ``config.json`` (the first invocation's settings) must match a resume's.
 """
 
 from __future__ import annotations
 
 import csv
+import fcntl
 import hashlib
 import io
 import json
@@ -328,16 +331,53 @@ class Every(BaseCallback):
         return True
 
 
-RESUMABLE = ("steps", "eval_episodes", "eval_every", "batched")
-"""What may change on resume (``batched`` makes the same decisions)."""
+RESUMABLE = ("steps", "eval_episodes", "eval_every", "batched", "out")
+"""What may change on resume (``batched`` makes the same decisions; ``out`` may be spelt
+another way or moved: the run's folder is the run)."""
 LOG_FIELDS = ["timesteps", "episode", "return", "length", "success", "cost", "cumulative_cost",
               "interventions", "failures", "lambda"]
 EVAL_FIELDS = ["timesteps", "success_rate", "cost_per_episode", "episodes"]
 
 
-def _run_key(config: dict[str, Any]) -> str:
-    """What must match to resume a run: the config less ``RESUMABLE``."""
-    return json.dumps({k: v for k, v in config.items() if k not in RESUMABLE}, sort_keys=True)
+def _run_key(config: dict[str, Any]) -> dict[str, Any]:
+    """What must match to resume a run: the config less ``RESUMABLE`` as JSON keeps it (tuples
+    as lists), options added since it was made at their defaults."""
+    made = {**asdict(RLConfig()), **config}
+    return json.loads(json.dumps({k: v for k, v in made.items() if k not in RESUMABLE}))  # as saved
+
+
+def claim_run(cfg: RLConfig, run_dir: str) -> Any:
+    """Lock ``run_dir`` for this process and check that it holds ``cfg``'s run, before anything
+    is built: ``config.json`` (written by the first invocation) must match ``cfg`` but for
+    ``RESUMABLE``. Returns the lock's open file (keep it open while training; the lock goes with
+    the process). ValueError naming the keys that differ; RuntimeError if another process holds
+    the run."""
+    lock = open(os.path.join(run_dir, ".lock"), "w")  # noqa: SIM115 (held for the run)
+    try:
+        fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        lock.close()
+        raise RuntimeError(f"another train-rl process is running {run_dir}") from None
+    config_path = os.path.join(run_dir, "config.json")
+    state_path = os.path.join(run_dir, "state.json")
+    made = None
+    for path in (config_path, state_path):  # runs made before config.json: their state's
+        if made is None and os.path.exists(path):
+            with open(path) as f:
+                made = json.load(f)
+            made = made["config"] if path == state_path else made
+    if made is not None:
+        theirs, mine = _run_key(made), _run_key(asdict(cfg))
+        differ = sorted(k for k in theirs.keys() | mine.keys() if theirs.get(k) != mine.get(k))
+        if differ:
+            lock.close()
+            raise ValueError(
+                f"{run_dir} holds a run made with other settings: "
+                + ", ".join(f"{k}={theirs.get(k)!r} (now {mine.get(k)!r})" for k in differ)
+                + f"; use another --out (only {', '.join(RESUMABLE)} may change on resume)")
+    if not os.path.exists(config_path):
+        write_json(config_path, asdict(cfg))
+    return lock
 
 
 def _write_csv(path: str, rows: list[dict[str, Any]], fields: list[str]) -> None:
@@ -421,6 +461,15 @@ def train_rl(cfg: RLConfig, progress: bool = True) -> dict[str, Any]:
                          f"{cfg.lambda_lr}")
     run_dir = os.path.join(cfg.out, run_name(cfg))
     os.makedirs(run_dir, exist_ok=True)
+    lock = claim_run(cfg, run_dir)
+    try:
+        return _train(cfg, run_dir, progress)
+    finally:
+        lock.close()
+
+
+def _train(cfg: RLConfig, run_dir: str, progress: bool) -> dict[str, Any]:
+    """The body of :func:`train_rl` on the run folder ``run_dir`` it has claimed."""
     rows: list[dict[str, Any]] = []
     evals: list[dict[str, Any]] = []
     cumulative, seconds_before = 0.0, 0.0
@@ -429,14 +478,9 @@ def train_rl(cfg: RLConfig, progress: bool = True) -> dict[str, Any]:
     penalty = None
     if cfg.lagrangian:
         venv = penalty = VecCostPenalty(venv, cfg.cost_limit, cfg.lambda_lr, lam=0.0)
-    venv.seed(cfg.seed)
     tensorboard = os.path.join(run_dir, "tb")
     if checkpoint_found is not None:
         state, model_path = checkpoint_found
-        made = {**asdict(RLConfig()), **state["config"]}  # options added since take defaults
-        if _run_key(made) != _run_key(asdict(cfg)):
-            raise ValueError(f"{run_dir} holds a run made with {state['config']}: use another "
-                             f"--out (only {', '.join(RESUMABLE)} may change on resume)")
         rows, cumulative, evals = state["rows"], state["cumulative_cost"], state.get("evals", [])
         seconds_before = state.get("seconds", 0.0)
         for row in rows:
@@ -444,7 +488,10 @@ def train_rl(cfg: RLConfig, progress: bool = True) -> dict[str, Any]:
         if penalty is not None:
             penalty.lam = state["lambda"]
         model = PPO.load(model_path, env=venv, device="cpu", tensorboard_log=tensorboard)
+        # torch, numpy and the envs: fresh episodes, not the start's again
+        model.set_random_seed(cfg.seed + model.num_timesteps)
     else:
+        venv.seed(cfg.seed)
         torch.manual_seed(cfg.seed)
         model = PPO("MlpPolicy", venv, n_steps=cfg.n_steps, batch_size=cfg.batch_size,
                     seed=cfg.seed, device="cpu", verbose=0, tensorboard_log=tensorboard)
@@ -483,11 +530,15 @@ def train_rl(cfg: RLConfig, progress: bool = True) -> dict[str, Any]:
             return json.load(f)
     try:
         if remaining > 0:
+            if os.path.exists(summary_path):  # a finished run extended: not finished until done
+                os.remove(summary_path)
             callbacks = [logger, Every(cfg.checkpoint_every, checkpoint)]
             if cfg.eval_every:  # before the checkpoint, which then keeps it
                 callbacks.insert(1, Every(cfg.eval_every, partial(evaluate, True)))
             if progress:
-                callbacks.append(Progress(cfg.steps, model.num_timesteps, logger,
+                rollout = cfg.n_steps * cfg.envs  # PPO stops at the end of a rollout
+                total = -(-cfg.steps // rollout) * rollout
+                callbacks.append(Progress(total, model.num_timesteps, logger,
                                           f"PPO {run_name(cfg)}"))
             model.learn(remaining, callback=CallbackList(callbacks), reset_num_timesteps=False,
                         tb_log_name="ppo")

@@ -59,7 +59,8 @@ def load_runs(out: str) -> dict[str, list[dict[str, Any]]]:
 
 def _spread(values: list[float]) -> dict[str, float]:
     a = np.asarray(values, float)
-    return {"mean": float(a.mean()), "std": float(a.std()), "min": float(a.min()),
+    std = float(a.std(ddof=1)) if len(a) > 1 else 0.0  # over seeds: the sample's
+    return {"mean": float(a.mean()), "std": std, "min": float(a.min()),
             "max": float(a.max())}
 
 
