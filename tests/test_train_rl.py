@@ -204,6 +204,7 @@ def _fake_run(out, name, seed, costs, evals):
                                         "cost_per_episode": 0.0, "episodes": 10}
                                        for t, s in evals], EVAL_FIELDS)
     summary = {"seed": seed, "timesteps": 100 * len(costs), "steps_per_s": 10.0,
+               "seconds": 10.0 * len(costs),
                "training_success_rate_last_20pct": 0.5,
                "eval": {"success_rate": evals[-1][1], "cost_per_episode": 0.0, "episodes": 10}}
     (run / "summary.json").write_text(json.dumps(summary))
@@ -227,5 +228,6 @@ def test_compare_runs_groups_seeds_and_compares_at_equal_steps(tmp_path):
     assert none["eval_success"]["mean"] == 0.5
     table = (tmp_path / "train_rl.md").read_text()
     assert "| none | 2 | 4 (3-4) | 1.000 |" in table and "| floor | 1 | 1 | 0.286 |" in table
+    assert table.splitlines()[-1].endswith("| 10.0 | 1 |")  # env-steps/s, minutes per run
     assert (tmp_path / "train_rl.png").stat().st_size > 0
     assert json.loads((tmp_path / "train_rl.json").read_text())["equal_steps"] == 400

@@ -67,7 +67,8 @@ def _spread(values: list[float]) -> dict[str, float]:
 def summarize(methods: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
     """Per method: cumulative cost at the fewest steps any run reached ("equal steps"), and at
     each run's end the training success in its last 20 % of episodes, the last held-out
-    success and cost per episode and env-steps/s; each as mean, std, min and max over the
+    success and cost per episode, env-steps/s and wall minutes (evaluations included; None if
+    no run recorded them); each as mean, std, min and max over the
     seeds, plus the cost ratio to the unshielded method ("none")."""
     equal = min(r["summary"]["timesteps"] for runs in methods.values() for r in runs)
     table = {}
@@ -83,6 +84,8 @@ def summarize(methods: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
             "eval_cost_per_episode": _spread([x["eval"]["cost_per_episode"] for x in s]),
             "eval_episodes": s[0]["eval"]["episodes"],
             "steps_per_s": _spread([x["steps_per_s"] for x in s if x["steps_per_s"]] or [0.0]),
+            "minutes": _spread(minutes) if (minutes := [x["seconds"] / 60 for x in s
+                                                        if x.get("seconds")]) else None,
         }
     base = table.get("none", {}).get("cost_at_equal_steps", {}).get("mean")
     for row in table.values():
@@ -149,8 +152,8 @@ def compare_runs(out: str) -> dict[str, Any]:
     lines = [f"# Shielded PPO: cumulative cost at {equal} env steps, the rest at each run's end "
              "(mean, min-max over seeds)", "",
              "| method | seeds | cumulative cost | vs none | training success (last 20 %) | "
-             "held-out success | held-out cost / episode | env-steps/s |",
-             "|---|---|---|---|---|---|---|---|"]
+             "held-out success | held-out cost / episode | env-steps/s | minutes per run |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for method, row in summary["methods"].items():
         ratio = "" if row["cost_vs_none"] is None else f"{row['cost_vs_none']:.3f}"
         lines.append(
@@ -158,7 +161,8 @@ def compare_runs(out: str) -> dict[str, Any]:
             f"{ratio} | {_cell(row['training_success_last_20pct'], '.0%')} | "
             f"{_cell(row['eval_success'], '.0%')} of {row['eval_episodes']} | "
             f"{_cell(row['eval_cost_per_episode'], '.2f')} | "
-            f"{_cell(row['steps_per_s'], '.1f')} |")
+            f"{_cell(row['steps_per_s'], '.1f')} | "
+            f"{'-' if row['minutes'] is None else _cell(row['minutes'], '.0f')} |")
     md = os.path.join(out, "train_rl.md")
     write_text(md, "\n".join(lines) + "\n")
     js = os.path.join(out, "train_rl.json")
