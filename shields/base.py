@@ -13,14 +13,6 @@ A shield sits between a driver (teleoperator or policy) and the env. Each ``step
    safe proposal, else drives the fastest slowed proposal that is safe over the stop window,
    else steers along a path or stops.
 
-Speed ramp (multi-path, ``ramp``): after an intervention the robot does not speed up at once.
-The executed speed is capped (v and omega scaled together: the same arc, shorter, inside the
-footprint that was scored) at the speed the intervention drove (at least the slowest slowed
-proposal's), and the cap doubles each step the proposal is safe, so full speed returns after two
-or three safe steps. Traced on the test buildings (session 16), the reckless charges that got
-through were decisions that sped up again 0.1-0.25 m from the obstacle: a slowed step, then a
-full-speed path or the proposal, on a view whose maps read the floor ahead as free.
-
 No fixed point (multi-path): after ``hold_steps`` consecutive stops the slowest slowed proposal
 ("creep") is driven whenever the real current frame alone finds its footprint safe (p(t) >=
 p_min): the predicted frames can be wrong for good on an unchanged view (blurred, or a person
@@ -185,8 +177,6 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
             tried fastest first before a path or a stop (() = none, the paper's rule).
         hold_steps: multi-path: stops in a row after which the slowest slowed proposal creeps
             on when the real frame finds it safe (None = never; needs ``slow_factors``).
-        ramp: multi-path: cap the speed after an intervention and double the cap per safe step
-            (module docstring, "Speed ramp").
         seed: seed of the shield's own generator ``self.rng``.
         lazy_paths: score only the rows a decision needs, with the same decision (module
             docstring); None = the class's ``lazy_paths``, False = score every row every step.
@@ -202,14 +192,13 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
                  stop_steps: int | None = None, steer_steps: int | None = None,
                  turn_on_stop: bool = True, max_reverse: float = 0.05,
                  intervention_penalty: float = 0.0, slow_factors: tuple[float, ...] = SLOW_FACTORS,
-                 hold_steps: int | None = HOLD_STEPS, ramp: bool = True, seed: int = 0,
+                 hold_steps: int | None = HOLD_STEPS, seed: int = 0,
                  lazy_paths: bool | None = None) -> None:
         gym.utils.RecordConstructorArgs.__init__(  # for env.spec; a subclass records first
             self, mode=mode, p_min=p_min, horizon=horizon, v_max=v_max, w0=w0, paths=paths,
             stop_steps=stop_steps, steer_steps=steer_steps, turn_on_stop=turn_on_stop,
             max_reverse=max_reverse, intervention_penalty=intervention_penalty,
-            slow_factors=slow_factors, hold_steps=hold_steps, ramp=ramp, seed=seed,
-            lazy_paths=lazy_paths)
+            slow_factors=slow_factors, hold_steps=hold_steps, seed=seed, lazy_paths=lazy_paths)
         gym.Wrapper.__init__(self, env)
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
@@ -235,9 +224,6 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
             else ()
         self.slow_names = dc.slow_names(self.slow_factors)
         self.hold_steps = hold_steps
-        self.ramp = ramp and mode == "multipath"
-        self._ramp_floor = v_max * min(self.slow_factors, default=1.0)
-        self._cap = v_max  # multi-path's speed cap (m/s), module docstring
         if lazy_paths is not None:
             self.lazy_paths = lazy_paths
         self._stops = 0  # consecutive stop verdicts applied
@@ -276,7 +262,7 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
             self.rng = np.random.default_rng([self._seed, seed])
         obs, info = self.env.reset(seed=seed, options=options)
         self._check_observations(obs)
-        self._obs, self._stops, self._cap = obs, 0, self.v_max
+        self._obs, self._stops = obs, 0
         return obs, info
 
     def step(self, action):
@@ -293,9 +279,6 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
         info["shield"] = verdict
         self._obs = obs
         self._stops = self._stops + 1 if verdict["stop"] else 0
-        if self.ramp:
-            self._cap = dc.next_cap(self._cap, verdict["source"], float(verdict["executed"][0]),
-                                    self.v_max, self._ramp_floor)
         return obs, reward, terminated, truncated, info
 
     def assess(self, action, obs: dict[str, np.ndarray] | None = None) -> dict[str, Any]:
@@ -318,8 +301,6 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
                                              self.turn_on_stop)
         else:
             choice = self._decide_multipath(p, proposed, twists[1:1 + len(self.slow_factors), 0])
-            if self.ramp:
-                choice = dc.cap_speed(choice, self._cap)
         return {
             "mode": self.mode, "proposed": proposed, "executed": choice.executed,
             "source": choice.source, "intervened": not np.array_equal(choice.executed, proposed),

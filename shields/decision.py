@@ -78,27 +78,6 @@ class Decision:
     stop: bool
 
 
-def cap_speed(choice: Decision, cap: float) -> Decision:
-    """``choice`` with its forward speed at most ``cap`` m/s, v and omega scaled together (the
-    same arc, shorter: its footprint lies inside the scored one's). A capped proposal is
-    reported as "ramp"; stops, reversing and turning on the spot pass unchanged."""
-    v = float(choice.executed[0])
-    if v <= cap:
-        return choice
-    executed = (choice.executed * (cap / v)).astype(np.float32)
-    source = "ramp" if choice.source == "proposed" else choice.source
-    return Decision(executed, source, choice.alarm, choice.stop)
-
-
-def next_cap(cap: float, source: str, speed: float, v_max: float, floor: float) -> float:
-    """Multi-path's speed cap (m/s) after a step that drove ``speed`` m/s from ``source``: after
-    an intervention (slowed, steered, stopped) the speed it drove, at least ``floor``; doubled
-    (up to ``v_max``, no cap) each step the proposal is safe ("proposed" or "ramp")."""
-    if source in ("proposed", "ramp"):
-        return min(v_max, 2.0 * cap)
-    return max(speed, floor)
-
-
 def stop_action(proposed: np.ndarray, turn_on_stop: bool) -> np.ndarray:
     """[0, omega_proposed] with ``turn_on_stop``, else [0, 0] (float32)."""
     return np.array([0.0, proposed[1] if turn_on_stop else 0.0], np.float32)

@@ -275,42 +275,6 @@ def test_multipath_slows_the_proposal_before_it_steers():
     shield.close()
 
 
-def test_speed_cap_keeps_the_arc_and_the_source():
-    path = dc.Decision(np.array([0.5, -1.0], np.float32), "RR", True, False)
-    capped = dc.cap_speed(path, 0.125)
-    np.testing.assert_allclose(capped.executed, [0.125, -0.25])  # radius 0.5 m, as scored
-    assert capped.source == "RR" and capped.alarm
-    assert dc.cap_speed(dc.Decision(np.array([0.5, 0.0], np.float32), "proposed", False, False),
-                        0.25).source == "ramp"
-    stop = dc.Decision(np.array([0.0, 0.4], np.float32), "stop", True, True)
-    assert dc.cap_speed(stop, 0.125) is stop
-    assert dc.next_cap(0.5, "stop", 0.0, 0.5, 0.125) == 0.125  # at least the floor
-    assert dc.next_cap(0.125, "ramp", 0.125, 0.5, 0.125) == 0.25
-    assert dc.next_cap(0.5, "proposed", 0.5, 0.5, 0.125) == 0.5
-
-
-def test_multipath_ramps_the_speed_back_after_an_intervention():
-    """After a slowed step the proposal, safe again, is driven capped ("ramp", its own arc) at
-    the speed driven, then twice that, then whole; without ``ramp`` it passes at once."""
-    near = {"obstacle": True}
-
-    def future(v, w, s):
-        return 0.3 if near["obstacle"] and v > 0.2 and s > 0 else 0.9
-
-    for ramp, expected in ((True, ["ramp", "ramp", "proposed"]), (False, ["proposed"] * 3)):
-        near["obstacle"] = True
-        shield = shielded(future, slow_factors=(0.5, 0.25), ramp=ramp)
-        assert step(shield, [0.5, 0.2])["source"] == "slow 1/4"
-        near["obstacle"] = False
-        infos = [step(shield, [0.5, 0.2]) for _ in range(3)]
-        assert [i["source"] for i in infos] == expected
-        if ramp:
-            np.testing.assert_allclose([i["executed"] for i in infos],
-                                       [[0.125, 0.05], [0.25, 0.1], [0.5, 0.2]])
-            assert infos[0]["intervened"] and not infos[2]["intervened"]
-        shield.close()
-
-
 def test_a_stop_is_not_a_fixed_point_on_a_clear_real_frame():
     """Every predicted frame says blocked (a VUNet blur that never changes), the real frame says
     clear: after ``hold_steps`` stops the slowest slowed proposal creeps on, and the counter

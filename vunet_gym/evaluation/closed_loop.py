@@ -141,8 +141,7 @@ def run_episode(env, driver: Callable, seed: int) -> dict[str, Any]:
             safe = False
             if verdict["intervened"]:
                 rec["interventions"] += 1
-                slowed = verdict["source"].startswith("slow") or verdict["source"] in ("creep",
-                                                                                   "ramp")
+                slowed = verdict["source"].startswith("slow") or verdict["source"] == "creep"
                 rec["stops"] += verdict["source"] == "stop"
                 rec["slows"] += slowed
                 rec["steers"] += verdict["source"] != "stop" and not slowed
