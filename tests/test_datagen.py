@@ -56,6 +56,19 @@ def test_same_command_byte_identical_images(tiny, tmp_path):
     np.testing.assert_array_equal(a["twist"], b["twist"])
 
 
+def test_close_calls_are_the_shielded_reckless_drivers_frames(tmp_path):
+    """The reckless driver proposes full speed or turns on the spot; in the ``close`` kind the
+    floor shield slows it near walls, so slowed commands are recorded, close to an obstacle."""
+    generate(GenConfig("close", str(tmp_path), episodes=1, steps=30, buildings=4),
+             progress=False)
+    ep = load_episode(os.path.join(str(tmp_path), "close", "close_00000.h5"))
+    v = ep["twist"][:, 0]
+    assert np.any((v > 0.05) & (v < 0.45))  # slowed by the shield
+    assert ep["free_distance"].min() < 0.5 and ep["floor"].any()
+    with h5py.File(os.path.join(str(tmp_path), "close", "close_00000.h5")) as f:
+        assert f.attrs["kind"] == "close"
+
+
 def test_splits_are_by_building_disjoint_and_reproducible():
     s = building_splits(3, 40)
     assert s == building_splits(3, 40)

@@ -39,7 +39,7 @@ def _demo(args: argparse.Namespace) -> None:
     print(f"views: {s['views_png']}")
 
 
-DEFAULT_EPISODES = {"gs2": 120, "gs3": 80, "gs3-moving": 40, "ped": 40}
+DEFAULT_EPISODES = {"gs2": 120, "gs3": 80, "gs3-moving": 40, "ped": 40, "close": 40}
 
 
 def _generate(args: argparse.Namespace) -> None:
@@ -175,9 +175,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     gen = sub.add_parser("generate", help="generate a synthetic GO-Stanford-style data set "
                          "(resumable: rerun the same command to finish it)")
-    gen.add_argument("kind", choices=["gs2", "gs3", "gs3-moving", "ped"],
+    gen.add_argument("kind", choices=list(DEFAULT_EPISODES),
                      help="gs2: robot moving in static buildings; gs3: fixed robot watching "
-                     "people; gs3-moving: robot moving among people; ped: people crossing")
+                     "people; gs3-moving: robot moving among people; ped: people crossing; "
+                     "close: close calls, a reckless driver held by the floor shield")
     gen.add_argument("--out", required=True, help="data set folder (episodes go in OUT/KIND/)")
     gen.add_argument("--episodes", type=int, default=None,
                      help=f"episodes (default per kind: {DEFAULT_EPISODES})")

@@ -6,7 +6,13 @@ Kinds (each a sequence of frames at the 1/3 s control period):
   fall, so untraversable frames exist);
 - ``gs3``: the robot stands still at a point while people walk past (one point per episode);
 - ``gs3-moving``: the robot moves among walking people (test data, as in the paper);
-- ``ped``: people keep crossing the robot's path (the paper's "Ped. DS").
+- ``ped``: people keep crossing the robot's path (the paper's "Ped. DS");
+- ``close``: close calls, the closed loop's own states: the evaluation's reckless driver
+  (:class:`~vunet_gym.envs.drivers.PersistentReckless`) held by the shipped floor shield in
+  multi-path in static buildings, so the robot slows, creeps up to walls and furniture and turns
+  away at close range, where the shield's maps fail (docs/experiments.md, session 16). Its
+  frames depend on the floor shield's weights at generation time; the labels, as everywhere, are
+  the simulator's.
 
 Storage: one HDF5 file per episode, ``DIR/<kind>/<kind>_<index>.h5`` (``<kind>_s<seed>_<index>.h5``
 for a seed other than 0), with datasets ``images`` (T,128,128,3) uint8, ``twist`` (T,2) commanded
@@ -41,8 +47,11 @@ from vunet_gym.backends import make_backend, require_dir
 from vunet_gym.datasets.splits import KINDS, SPLITS, building_splits
 from vunet_gym.files import atomic_path, is_temp, remove_stale_temps, write_json
 
-_ENV = {"gs2": "Static", "gs3": "Pedestrians", "gs3-moving": "Pedestrians", "ped": "Crossing"}
-_DRIVER = {"gs2": "joypad", "gs3": None, "gs3-moving": "joypad", "ped": "noisy"}
+_ENV = {"gs2": "Static", "gs3": "Pedestrians", "gs3-moving": "Pedestrians", "ped": "Crossing",
+        "close": "Static"}
+_DRIVER = {"gs2": "joypad", "gs3": None, "gs3-moving": "joypad", "ped": "noisy",
+           "close": "reckless"}
+_SHIELDED = ("close",)  # kinds driven through the floor shield (multi-path)
 
 
 @dataclass(frozen=True)
@@ -87,7 +96,12 @@ def _make_env(cfg: GenConfig):
     from vunet_gym.envs.world_env import CrossingEnv, PedestriansEnv, StaticEnv
 
     cls = {"Static": StaticEnv, "Pedestrians": PedestriansEnv, "Crossing": CrossingEnv}
-    return cls[_ENV[cfg.kind]](depth=cfg.depth, floor_labels=True)
+    env = cls[_ENV[cfg.kind]](depth=cfg.depth, floor_labels=True)
+    if cfg.kind in _SHIELDED:
+        from vunet_gym.shields import make_shield
+
+        env = make_shield("floor", env, mode="multipath")
+    return env
 
 
 _worker_env: dict = {}
@@ -95,7 +109,7 @@ _worker_env: dict = {}
 
 def record_episode(cfg: GenConfig, index: int) -> dict:
     """Generate episode ``index`` of ``cfg`` and write its HDF5 file atomically."""
-    from vunet_gym.envs.drivers import Driver
+    from vunet_gym.envs.drivers import Driver, make_driver
 
     env = _worker_env.get(cfg)
     if env is None:
@@ -109,7 +123,8 @@ def record_episode(cfg: GenConfig, index: int) -> dict:
     if cfg.kind == "gs2" and env.unwrapped.plan.drops and near_drop:
         obs, info = _start_near_drop(env, np.random.default_rng(seed + 1))
     style = _DRIVER[cfg.kind]
-    driver = Driver(style, seed=seed) if style else None
+    driver = make_driver(style, seed) if cfg.kind in _SHIELDED else \
+        Driver(style, seed=seed) if style else None
     frames: dict[str, list] = {k: [] for k in ("images", "twist", "odom_twist", "pose",
                                                "traversable", "floor", "free_distance",
                                                "collision", "fall", "depth")}
