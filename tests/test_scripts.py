@@ -66,11 +66,13 @@ def test_train_rl_runs_every_method_and_seed_then_compares(tmp_path):
                           capture_output=True, text=True, timeout=60)
     assert done.returncode == 0, done.stderr
     calls = [c.split() for c in (tmp_path / "calls.txt").read_text().splitlines()]
-    runs = sorted((c[c.index("--shield") + 1], "--lagrangian" in c, c[c.index("--seed") + 1])
+    runs = sorted((c[c.index("--shield") + 1], "--lagrangian" in c,
+                   "--intervention-penalty" in c, c[c.index("--seed") + 1])
                   for c in calls if "--seed" in c)
-    assert runs == [("floor", False, "0"), ("floor", False, "1"), ("none", False, "0"),
-                    ("none", False, "1"), ("none", True, "0"), ("none", True, "1"),
-                    ("oracle", False, "0")]
+    assert runs == [("floor", False, False, "0"), ("floor", False, False, "1"),
+                    ("floor", False, True, "0"), ("none", False, False, "0"),
+                    ("none", False, False, "1"), ("none", True, False, "0"),
+                    ("none", True, False, "1"), ("oracle", False, False, "0")]
     assert calls[-1] == ["train-rl", "--compare", "--out", "rl"]
     assert all("--out" in c and c[c.index("--out") + 1] == "rl" for c in calls)
 
