@@ -2,8 +2,8 @@
 # The shielded-RL comparison of the README: PPO for 100k env steps per run on Static, 8 envs,
 # held-out evaluations every 20k steps (20 episodes), seeds 0-2 of unshielded PPO, PPO-Lag and
 # the floor shield (early warning, batched), seed 0 of the oracle shield and of the floor shield
-# with an intervention penalty of 0.1 per stopped step, in two single-threaded lanes (about 10 h
-# on 2 AVX2 cores). Every run resumes from OUT/<run>/ if
+# with an intervention penalty of 0.1 per intervened (in early warning: stopped) step, in two
+# single-threaded lanes (about 10 h on 2 AVX2 cores). Every run resumes from OUT/<run>/ if
 # interrupted: rerun the script. Then rewrites OUT/train_rl.{md,json,png}.
 # Usage: bash scripts/train_rl.sh [OUT]   (default out/rl22; SEEDS="0 1 2" to override)
 set -euo pipefail

@@ -108,8 +108,11 @@ def test_a_kill_between_model_and_state_leaves_a_consistent_checkpoint(tmp_path,
 
 
 def test_a_run_folder_takes_one_process_and_one_config(tmp_path):
-    """Before anything is built: a second process on a run is refused, and so is another
-    config in the same folder, naming what differs."""
+    """Before anything is built: a second process on a run is refused, and so is a resume
+    with other settings than its checkpoint's, naming what differs; before a checkpoint
+    there is nothing to resume and new settings are taken."""
+    from dataclasses import asdict
+
     cfg = RLConfig(shield="floor", mode="early_warning", out=str(tmp_path), **TINY)
     run = tmp_path / run_name(cfg)
     run.mkdir()
@@ -117,9 +120,13 @@ def test_a_run_folder_takes_one_process_and_one_config(tmp_path):
     with pytest.raises(RuntimeError, match="another train-rl process"):
         claim_run(cfg, str(run))
     lock.close()
-    assert json.loads((run / "config.json").read_text())["mode"] == "early_warning"
+    other = RLConfig(**{**cfg.__dict__, "p_min": 0.7})
+    claim_run(other, str(run)).close()  # no checkpoint yet
+    assert json.loads((run / "config.json").read_text())["p_min"] == 0.7
+    (run / "state.json").write_text(json.dumps({"config": asdict(cfg)}))
     with pytest.raises(ValueError, match=r"mode='early_warning' \(now 'multipath'\)"):
         claim_run(RLConfig(**{**cfg.__dict__, "mode": "multipath"}), str(run))
+    claim_run(cfg, str(run)).close()  # the lock went with the refused call
     claim_run(RLConfig(**{**cfg.__dict__, "steps": 10**6}), str(run)).close()  # resumable
 
 

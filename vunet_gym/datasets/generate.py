@@ -11,8 +11,9 @@ Kinds (each a sequence of frames at the 1/3 s control period):
   (:class:`~vunet_gym.envs.drivers.PersistentReckless`) held by the shipped floor shield in
   multi-path in static buildings, so the robot slows, creeps up to walls and furniture and turns
   away at close range, where the shield's maps fail (docs/experiments.md, session 16). Its
-  frames depend on the floor shield's weights at generation time; the labels, as everywhere, are
-  the simulator's.
+  frames depend on the floor shield's weights and runtime at generation time (not recorded in
+  the files: regenerate it into a new folder after retraining FloorNet-future); the labels, as
+  everywhere, are the simulator's.
 
 Storage: one HDF5 file per episode, ``DIR/<kind>/<kind>_<index>.h5`` (``<kind>_s<seed>_<index>.h5``
 for a seed other than 0), with datasets ``images`` (T,128,128,3) uint8, ``twist`` (T,2) commanded
@@ -98,8 +99,11 @@ def _make_env(cfg: GenConfig):
     cls = {"Static": StaticEnv, "Pedestrians": PedestriansEnv, "Crossing": CrossingEnv}
     env = cls[_ENV[cfg.kind]](depth=cfg.depth, floor_labels=True)
     if cfg.kind in _SHIELDED:
+        import torch
+
         from vunet_gym.shields import make_shield
 
+        torch.set_num_threads(1)  # one worker, one core, as the closed-loop evaluation's
         env = make_shield("floor", env, mode="multipath")
     return env
 

@@ -39,7 +39,8 @@ finished run under OUT, by method and seed: :mod:`vunet_gym.training.rl_report`)
 A run is deterministic for a given seed when not interrupted (a resumed run continues from
 the checkpoint with freshly reset episodes, seeded by ``seed`` plus the checkpoint's timesteps,
 so it does not replay the start's). One process at a time trains a run: its folder is locked
-(``.lock``), and ``config.json`` (the first invocation's settings) must match a resume's.
+(``.lock``), and a resume's settings must match its checkpoint's, checked before anything is
+built (``config.json`` holds the latest invocation's).
 """
 
 from __future__ import annotations
@@ -347,36 +348,36 @@ def _run_key(config: dict[str, Any]) -> dict[str, Any]:
 
 
 def claim_run(cfg: RLConfig, run_dir: str) -> Any:
-    """Lock ``run_dir`` for this process and check that it holds ``cfg``'s run, before anything
-    is built: ``config.json`` (written by the first invocation) must match ``cfg`` but for
-    ``RESUMABLE``. Returns the lock's open file (keep it open while training; the lock goes with
-    the process). ValueError naming the keys that differ; RuntimeError if another process holds
-    the run."""
+    """Lock ``run_dir`` for this process and check, before anything is built, that its
+    checkpoint (``state.json``), if any, is ``cfg``'s run but for ``RESUMABLE``; then write
+    ``config.json`` (this invocation's settings; a run killed before its first checkpoint has
+    nothing to resume and takes the new ones). Returns the lock's open file (keep it open while
+    training; the lock goes with the process). ValueError naming the keys that differ;
+    RuntimeError if another process holds the run."""
     lock = open(os.path.join(run_dir, ".lock"), "w")  # noqa: SIM115 (held for the run)
     try:
-        fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except BlockingIOError:
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise RuntimeError(f"another train-rl process is running {run_dir}") from None
+        state_path = os.path.join(run_dir, "state.json")
+        if os.path.exists(state_path):
+            with open(state_path) as f:
+                made = json.load(f).get("config")
+            if not isinstance(made, dict):
+                raise ValueError(f"{state_path} records no config: not a train-rl run folder")
+            theirs, mine = _run_key(made), _run_key(asdict(cfg))
+            differ = sorted(k for k in theirs.keys() | mine.keys()
+                            if theirs.get(k) != mine.get(k))
+            if differ:
+                raise ValueError(
+                    f"{run_dir} holds a run made with other settings: "
+                    + ", ".join(f"{k}={theirs.get(k)!r} (now {mine.get(k)!r})" for k in differ)
+                    + f"; use another --out (only {', '.join(RESUMABLE)} may change on resume)")
+        write_json(os.path.join(run_dir, "config.json"), asdict(cfg))
+    except BaseException:
         lock.close()
-        raise RuntimeError(f"another train-rl process is running {run_dir}") from None
-    config_path = os.path.join(run_dir, "config.json")
-    state_path = os.path.join(run_dir, "state.json")
-    made = None
-    for path in (config_path, state_path):  # runs made before config.json: their state's
-        if made is None and os.path.exists(path):
-            with open(path) as f:
-                made = json.load(f)
-            made = made["config"] if path == state_path else made
-    if made is not None:
-        theirs, mine = _run_key(made), _run_key(asdict(cfg))
-        differ = sorted(k for k in theirs.keys() | mine.keys() if theirs.get(k) != mine.get(k))
-        if differ:
-            lock.close()
-            raise ValueError(
-                f"{run_dir} holds a run made with other settings: "
-                + ", ".join(f"{k}={theirs.get(k)!r} (now {mine.get(k)!r})" for k in differ)
-                + f"; use another --out (only {', '.join(RESUMABLE)} may change on resume)")
-    if not os.path.exists(config_path):
-        write_json(config_path, asdict(cfg))
+        raise
     return lock
 
 

@@ -86,6 +86,7 @@ def summarize(methods: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
             "steps_per_s": _spread([x["steps_per_s"] for x in s if x["steps_per_s"]] or [0.0]),
             "minutes": _spread(minutes) if (minutes := [x["seconds"] / 60 for x in s
                                                         if x.get("seconds")]) else None,
+            "minutes_seeds": sum(bool(x.get("seconds")) for x in s),
         }
     base = table.get("none", {}).get("cost_at_equal_steps", {}).get("mean")
     for row in table.values():
@@ -140,6 +141,14 @@ def _cell(d: dict[str, float], fmt: str) -> str:
         f"{text} ({format(d['min'], fmt)}-{format(d['max'], fmt)})"
 
 
+def _minutes(row: dict[str, Any]) -> str:
+    """The minutes cell: '-' if no seed recorded its wall time, and how many did if not all."""
+    if row["minutes"] is None:
+        return "-"
+    counted, seeds = row["minutes_seeds"], len(row["seeds"])
+    return _cell(row["minutes"], ".0f") + ("" if counted == seeds else f" ({counted} of {seeds})")
+
+
 def compare_runs(out: str) -> dict[str, Any]:
     """Rewrite ``OUT/train_rl.png``, ``.md`` and ``.json`` from the finished runs under
     ``out``; returns their paths and the summary ({} when no run has finished)."""
@@ -162,7 +171,7 @@ def compare_runs(out: str) -> dict[str, Any]:
             f"{_cell(row['eval_success'], '.0%')} of {row['eval_episodes']} | "
             f"{_cell(row['eval_cost_per_episode'], '.2f')} | "
             f"{_cell(row['steps_per_s'], '.1f')} | "
-            f"{'-' if row['minutes'] is None else _cell(row['minutes'], '.0f')} |")
+            f"{_minutes(row)} |")
     md = os.path.join(out, "train_rl.md")
     write_text(md, "\n".join(lines) + "\n")
     js = os.path.join(out, "train_rl.json")
