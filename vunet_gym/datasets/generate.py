@@ -99,11 +99,8 @@ def _make_env(cfg: GenConfig):
     cls = {"Static": StaticEnv, "Pedestrians": PedestriansEnv, "Crossing": CrossingEnv}
     env = cls[_ENV[cfg.kind]](depth=cfg.depth, floor_labels=True)
     if cfg.kind in _SHIELDED:
-        import torch
-
         from vunet_gym.shields import make_shield
 
-        torch.set_num_threads(1)  # one worker, one core, as the closed-loop evaluation's
         env = make_shield("floor", env, mode="multipath")
     return env
 
