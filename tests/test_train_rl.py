@@ -113,21 +113,23 @@ def test_a_run_folder_takes_one_process_and_one_config(tmp_path):
     there is nothing to resume and new settings are taken."""
     from dataclasses import asdict
 
-    cfg = RLConfig(shield="floor", mode="early_warning", out=str(tmp_path), **TINY)
+    cfg = RLConfig(shield="none", mode="early_warning", steps=64, out=str(tmp_path), **TINY)
     run = tmp_path / run_name(cfg)
     run.mkdir()
-    lock = claim_run(cfg, str(run))
+    lock = claim_run(str(run))
     with pytest.raises(RuntimeError, match="another train-rl process"):
-        claim_run(cfg, str(run))
+        train_rl(cfg, progress=False)
     lock.close()
-    other = RLConfig(**{**cfg.__dict__, "p_min": 0.7})
-    claim_run(other, str(run)).close()  # no checkpoint yet
-    assert json.loads((run / "config.json").read_text())["p_min"] == 0.7
-    (run / "state.json").write_text(json.dumps({"config": asdict(cfg)}))
+    other = RLConfig(**{**cfg.__dict__, "p_min": 0.7})  # killed before its first checkpoint
+    (run / "config.json").write_text(json.dumps(asdict(other)))
+    train_rl(cfg, progress=False)
+    assert json.loads((run / "config.json").read_text())["p_min"] is None
     with pytest.raises(ValueError, match=r"mode='early_warning' \(now 'multipath'\)"):
-        claim_run(RLConfig(**{**cfg.__dict__, "mode": "multipath"}), str(run))
-    claim_run(cfg, str(run)).close()  # the lock went with the refused call
-    claim_run(RLConfig(**{**cfg.__dict__, "steps": 10**6}), str(run)).close()  # resumable
+        train_rl(RLConfig(**{**cfg.__dict__, "mode": "multipath"}), progress=False)
+    assert json.loads((run / "config.json").read_text())["mode"] == "early_warning"
+    claim_run(str(run)).close()  # the lock went with the refused call
+    longer = train_rl(RLConfig(**{**cfg.__dict__, "steps": 128}), progress=False)  # resumable
+    assert longer["timesteps"] == 128
 
 
 def test_resume_loads_only_the_model_its_state_names(tmp_path):

@@ -40,7 +40,7 @@ A run is deterministic for a given seed when not interrupted (a resumed run cont
 the checkpoint with freshly reset episodes, seeded by ``seed`` plus the checkpoint's timesteps,
 so it does not replay the start's). One process at a time trains a run: its folder is locked
 (``.lock``), and a resume's settings must match its checkpoint's, checked before anything is
-built (``config.json`` holds the latest invocation's).
+built (``config.json`` holds the settings of the latest invocation not refused).
 """
 
 from __future__ import annotations
@@ -347,38 +347,28 @@ def _run_key(config: dict[str, Any]) -> dict[str, Any]:
     return json.loads(json.dumps({k: v for k, v in made.items() if k not in RESUMABLE}))  # as saved
 
 
-def claim_run(cfg: RLConfig, run_dir: str) -> Any:
-    """Lock ``run_dir`` for this process and check, before anything is built, that its
-    checkpoint (``state.json``), if any, is ``cfg``'s run but for ``RESUMABLE``; then write
-    ``config.json`` (this invocation's settings; a run killed before its first checkpoint has
-    nothing to resume and takes the new ones). Returns the lock's open file (keep it open while
-    training; the lock goes with the process). ValueError naming the keys that differ;
-    RuntimeError if another process holds the run."""
+def claim_run(run_dir: str) -> Any:
+    """Lock ``run_dir`` for this process: returns the lock's open file (keep it open while
+    training; the lock goes with the process). RuntimeError if another process holds it."""
     lock = open(os.path.join(run_dir, ".lock"), "w")  # noqa: SIM115 (held for the run)
     try:
-        try:
-            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            raise RuntimeError(f"another train-rl process is running {run_dir}") from None
-        state_path = os.path.join(run_dir, "state.json")
-        if os.path.exists(state_path):
-            with open(state_path) as f:
-                made = json.load(f).get("config")
-            if not isinstance(made, dict):
-                raise ValueError(f"{state_path} records no config: not a train-rl run folder")
-            theirs, mine = _run_key(made), _run_key(asdict(cfg))
-            differ = sorted(k for k in theirs.keys() | mine.keys()
-                            if theirs.get(k) != mine.get(k))
-            if differ:
-                raise ValueError(
-                    f"{run_dir} holds a run made with other settings: "
-                    + ", ".join(f"{k}={theirs.get(k)!r} (now {mine.get(k)!r})" for k in differ)
-                    + f"; use another --out (only {', '.join(RESUMABLE)} may change on resume)")
-        write_json(os.path.join(run_dir, "config.json"), asdict(cfg))
-    except BaseException:
+        fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
         lock.close()
-        raise
+        raise RuntimeError(f"another train-rl process is running {run_dir}") from None
     return lock
+
+
+def check_resume(cfg: RLConfig, made: dict[str, Any], run_dir: str) -> None:
+    """ValueError naming the keys that differ unless the checkpoint's config ``made`` is
+    ``cfg``'s run but for ``RESUMABLE``."""
+    theirs, mine = _run_key(made), _run_key(asdict(cfg))
+    differ = sorted(k for k in theirs.keys() | mine.keys() if theirs.get(k) != mine.get(k))
+    if differ:
+        raise ValueError(
+            f"{run_dir} holds a run made with other settings: "
+            + ", ".join(f"{k}={theirs.get(k)!r} (now {mine.get(k)!r})" for k in differ)
+            + f"; use another --out (only {', '.join(RESUMABLE)} may change on resume)")
 
 
 def _write_csv(path: str, rows: list[dict[str, Any]], fields: list[str]) -> None:
@@ -462,7 +452,7 @@ def train_rl(cfg: RLConfig, progress: bool = True) -> dict[str, Any]:
                          f"{cfg.lambda_lr}")
     run_dir = os.path.join(cfg.out, run_name(cfg))
     os.makedirs(run_dir, exist_ok=True)
-    lock = claim_run(cfg, run_dir)
+    lock = claim_run(run_dir)
     try:
         return _train(cfg, run_dir, progress)
     finally:
@@ -475,6 +465,10 @@ def _train(cfg: RLConfig, run_dir: str, progress: bool) -> dict[str, Any]:
     evals: list[dict[str, Any]] = []
     cumulative, seconds_before = 0.0, 0.0
     checkpoint_found = load_checkpoint(run_dir)
+    if checkpoint_found is not None:  # before anything is built
+        check_resume(cfg, checkpoint_found[0]["config"], run_dir)
+    # this invocation's settings (a run killed before its first checkpoint takes new ones)
+    write_json(os.path.join(run_dir, "config.json"), asdict(cfg))
     venv = make_training_venv(cfg)
     penalty = None
     if cfg.lagrangian:
