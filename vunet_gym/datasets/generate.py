@@ -110,7 +110,7 @@ _worker_env: dict = {}
 
 def record_episode(cfg: GenConfig, index: int) -> dict:
     """Generate episode ``index`` of ``cfg`` and write its HDF5 file atomically."""
-    from vunet_gym.envs.drivers import Driver, make_driver
+    from vunet_gym.envs.drivers import EVAL_STYLES, Driver, make_driver
 
     env = _worker_env.get(cfg)
     if env is None:
@@ -124,8 +124,12 @@ def record_episode(cfg: GenConfig, index: int) -> dict:
     if cfg.kind == "gs2" and env.unwrapped.plan.drops and near_drop:
         obs, info = _start_near_drop(env, np.random.default_rng(seed + 1))
     style = _DRIVER[cfg.kind]
-    driver = make_driver(style, seed) if cfg.kind in _SHIELDED else \
-        Driver(style, seed=seed) if style else None
+    if style is None:
+        driver = None
+    elif style in EVAL_STYLES:  # the closed-loop evaluation's driver (reckless: persistent)
+        driver = make_driver(style, seed)
+    else:
+        driver = Driver(style, seed=seed)
     frames: dict[str, list] = {k: [] for k in ("images", "twist", "odom_twist", "pose",
                                                "traversable", "floor", "free_distance",
                                                "collision", "fall", "depth")}
