@@ -8,7 +8,9 @@ import pytest
 
 from vunet_gym import FloorNet, GONet
 from vunet_gym.evaluation.closed_loop import learned_runtime
+from vunet_gym.models import cpu
 from vunet_gym.models import runtime as rt
+from vunet_gym.models.inference import bf16_supported
 
 
 @pytest.mark.parametrize("cpuinfo, isa", [
@@ -18,12 +20,26 @@ from vunet_gym.models import runtime as rt
     ("Features\t: fp asimd evtstrm aes\n", "NEON"),
 ])
 def test_isa_from_cpu_flags(monkeypatch, cpuinfo, isa):
-    monkeypatch.setattr(rt, "_cpuinfo", lambda: cpuinfo)
-    assert rt.cpu_isa() == isa
+    monkeypatch.setattr(cpu, "_cpuinfo", lambda: cpuinfo)
+    assert cpu.cpu_isa() == isa
+
+
+@pytest.mark.parametrize("cpuinfo, native", [
+    ("flags\t\t: avx2 avx512f avx512bw avx512vl\n", False),  # AVX-512 emulates bfloat16
+    ("flags\t\t: avx2 avx512f avx512_bf16\n", True),
+    ("flags\t\t: avx2 avx512f amx_bf16 amx_tile\n", True),
+    ("", None),  # no /proc/cpuinfo: oneDNN's word alone
+])
+def test_bf16_only_where_the_cpu_has_it(monkeypatch, cpuinfo, native):
+    monkeypatch.setattr(cpu, "_cpuinfo", lambda: cpuinfo)
+    assert cpu.native_bf16() is native
+    if native is False:
+        assert not bf16_supported("cpu")
+        assert rt.choose_runtime("auto") == rt.Runtime("torch-fp32", "fp32")
 
 
 def test_this_machine_is_described():
-    assert rt.cpu_model() and rt.cpu_isa()
+    assert cpu.cpu_model() and cpu.cpu_isa()
     assert rt.choose_runtime("auto") in (rt.Runtime("torch-bf16", "bf16"),
                                          rt.Runtime("torch-fp32", "fp32"))
     with pytest.raises(ValueError, match="runtime must be"):

@@ -10,7 +10,7 @@ import numpy as np
 import torch
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
-from vunet_gym.models.runtime import cpu_isa, cpu_model
+from vunet_gym.models.cpu import cpu_isa, cpu_model
 from vunet_gym.shields.registry import make_shield
 from vunet_gym.shields.vector import VecShield
 from vunet_gym.training.rl import RLConfig, make_task_env, shield_kwargs

@@ -47,6 +47,7 @@ import torch
 
 from vunet_gym.datasets.splits import split_buildings
 from vunet_gym.models import runtime as rt
+from vunet_gym.models.cpu import cpu_isa, cpu_model
 from vunet_gym.models.floornet import FloorNetModel
 from vunet_gym.models.gonet import GONetModel
 from vunet_gym.models.images import to_model
@@ -274,7 +275,7 @@ def bench_shield(decisions: int = 30, naive_decisions: int = 10, width: int | No
     frames = list(zip(obs_list, actions, strict=True))
     naive_decisions = min(naive_decisions, decisions)
     env = CrossingEnv(buildings=[3])
-    result: dict = {"cpu": rt.cpu_model(), "isa": rt.cpu_isa(), "runtime": runtime.name,
+    result: dict = {"cpu": cpu_model(), "isa": cpu_isa(), "runtime": runtime.name,
                     "precision": runtime.precision, "weights": nets.weights,
                     "width": nets.vunet.model.snet.config["width"],
                     "bf16": bf16_supported("cpu"), "threads": torch.get_num_threads(),

@@ -1,7 +1,7 @@
 """Fast inference copies of the nets: BatchNorm folded into its layer, channels_last, and
 optionally bfloat16 weights (run them under ``torch.autocast(device, torch.bfloat16)``).
 
-On 2 CPU cores with AVX-512/AMX this is 2-4 times faster than float32 eager (see
+On 2 CPU cores with AMX (native bfloat16) this is 2-4 times faster than float32 eager (see
 ``vunet_gym.api.DEFAULT_WIDTH``). Numerics against float32 (width 8, SNet trained briefly): one
 VUNet step differs by 0.005 mean / 0.07 max in [-1, 1] units (about 0.6 / 9 uint8 levels, the
 max at sharp edges, where a sampling point moves by a fraction of a pixel), four rolled-out steps
@@ -14,6 +14,8 @@ import copy
 
 import torch
 from torch import nn
+
+from vunet_gym.models.cpu import native_bf16
 
 _FOLDABLE = (nn.Conv2d, nn.ConvTranspose2d, nn.Linear)
 _BATCHNORM = (nn.BatchNorm1d, nn.BatchNorm2d)
@@ -46,9 +48,11 @@ def fold_batchnorm(module: nn.Module) -> nn.Module:
 
 
 def bf16_supported(device: torch.device | str) -> bool:
-    """Whether bfloat16 convolutions are native on ``device`` (CPU: AVX512-BF16 or AMX)."""
+    """Whether bfloat16 convolutions are native on ``device`` (CPU: oneDNN takes bfloat16 and the
+    flags say AVX512-BF16, AMX or Arm BF16, :func:`~vunet_gym.models.cpu.native_bf16`; oneDNN
+    alone also says yes on AVX-512 CPUs that only emulate it)."""
     if torch.device(device).type == "cpu":
-        return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
+        return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported()) and native_bf16() is not False
     return torch.device(device).type == "cuda" and torch.cuda.is_bf16_supported()
 
 

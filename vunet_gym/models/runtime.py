@@ -27,9 +27,6 @@ from __future__ import annotations
 import importlib
 import io
 import os
-import platform
-import re
-import subprocess
 import warnings
 from typing import NamedTuple
 
@@ -51,44 +48,6 @@ class Runtime(NamedTuple):
 
     name: str
     precision: str
-
-
-def cpu_model() -> str:
-    """The CPU's model name (lscpu, else /proc/cpuinfo, else ``platform``)."""
-    try:
-        out = subprocess.run(["lscpu"], capture_output=True, text=True, timeout=5).stdout
-    except (OSError, subprocess.SubprocessError):
-        out = ""
-    for pattern, text in ((r"^Model name:\s*(.+)$", out), (r"^model name\s*:\s*(.+)$", _cpuinfo())):
-        found = re.search(pattern, text, re.MULTILINE)
-        if found:
-            return found.group(1).strip()
-    return platform.processor() or platform.machine()
-
-
-def cpu_isa() -> str:
-    """The widest vector ISA the nets can use: "AMX", "AVX-512", "AVX2", "NEON" or the
-    machine's name (e.g. "x86_64" without AVX2)."""
-    flags = set(re.findall(r"\S+", " ".join(re.findall(r"^(?:flags|Features)\s*:(.*)$",
-                                                        _cpuinfo(), re.MULTILINE))))
-    if {"amx_bf16", "amx_tile"} & flags:
-        return "AMX"
-    if "avx512f" in flags:
-        return "AVX-512"
-    if "avx2" in flags:
-        return "AVX2"
-    machine = platform.machine().lower()
-    if "asimd" in flags or machine in ("arm64", "aarch64"):
-        return "NEON"
-    return machine
-
-
-def _cpuinfo() -> str:
-    try:
-        with open("/proc/cpuinfo") as f:
-            return f.read()
-    except OSError:
-        return ""
 
 
 def onnxruntime_available() -> bool:
