@@ -77,7 +77,7 @@ def _train(args: argparse.Namespace) -> None:
         card = train_model(args.name, args.data, runs=args.runs, weights_dir=weights_dir,
                            width=args.width, epochs=args.epochs, gan_epochs=args.gan_epochs,
                            batch_size=args.batch_size, max_steps_per_epoch=args.max_steps,
-                           lr=args.lr, bf16=not args.fp32, seed=args.seed,
+                           lr=args.lr, bf16=False if args.fp32 else None, seed=args.seed,
                            restart=args.restart)
         if not distributed.is_main():
             return
@@ -239,8 +239,9 @@ def build_parser() -> argparse.ArgumentParser:
                        help="cap on optimiser steps per epoch (default: the whole data set)")
     train.add_argument("--lr", type=float, default=1e-4, help="Adam learning rate "
                        "(default: 1e-4, the paper's)")
-    train.add_argument("--fp32", action="store_true", help="train in float32 instead of bf16 "
-                       "autocast")
+    train.add_argument("--fp32", action="store_true", help="train in float32 (default: bf16 "
+                       "autocast where the device runs bfloat16 natively: CUDA, AMX or "
+                       "AVX512-BF16 CPUs; float32 elsewhere)")
     train.add_argument("--seed", type=int, default=0, help="seed (default: 0)")
     train.set_defaults(func=_train)
 

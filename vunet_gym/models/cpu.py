@@ -10,7 +10,8 @@ import subprocess
 NATIVE_BF16_FLAGS = frozenset({"avx512_bf16", "amx_bf16", "bf16"})
 """CPU flags of native bfloat16 arithmetic: x86 AVX512-BF16 or AMX, Arm's BF16 extension. On
 AVX-512 without them (e.g. Skylake / Cascade Lake Xeons) oneDNN still accepts bfloat16 but
-emulates it: a multi-path decision measured 5.7 s there against 0.19 s in float32."""
+emulates it: there a multi-path VUNet decision took 5.7 s in bfloat16 (``bench shield``, Intel
+Xeon @ 2.00GHz, AVX-512 without AVX512-BF16)."""
 
 
 def _cpuinfo() -> str:

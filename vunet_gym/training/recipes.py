@@ -62,6 +62,7 @@ from vunet_gym.models import (
     build_dnet_variant,
 )
 from vunet_gym.models.images import to_float, to_uint8
+from vunet_gym.models.inference import bf16_supported
 from vunet_gym.models.pretrained import (
     DEFAULT_WIDTH,
     FLOORNET_WIDTH,
@@ -206,13 +207,15 @@ def _base_weights(name: str, weights_dir: Path, needed_by: str) -> Path:
 def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | None = None,
                 width: int | None = None, epochs: int = 10, gan_epochs: int | None = None,
                 batch_size: int = 80, max_steps_per_epoch: int | None = None, lr: float = 1e-4,
-                bf16: bool = True, seed: int = 0, progress: bool = True,
+                bf16: bool | None = None, seed: int = 0, progress: bool = True,
                 restart: bool = False) -> dict[str, Any]:
     """Train ``name`` (see the module docstring), save its weights and card; returns the card.
     ``weights_dir`` None: ``RUNS/weights``; ``width`` None: ``GONET_WIDTH`` for gonet,
     ``DEFAULT_WIDTH`` for the others; ``gan_epochs`` (gonet): the GAN stage's epochs, None =
-    ``epochs``. A rerun resumes from ``RUNS/NAME``'s checkpoints if its settings match (else
-    ValueError naming them); ``restart`` starts afresh."""
+    ``epochs``; ``bf16`` None: bfloat16 autocast where the device runs it natively
+    (:func:`~vunet_gym.models.inference.bf16_supported`; emulated bfloat16 is slow).
+    A rerun resumes from ``RUNS/NAME``'s checkpoints if its settings match (else ValueError
+    naming them); ``restart`` starts afresh."""
     if name not in NAMES:
         raise ValueError(f"unknown model {name!r}; expected one of {NAMES}")
     weights_dir = default_weights_dir(runs) if weights_dir is None else Path(weights_dir)
@@ -223,9 +226,11 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
                  "floornet-future": FLOORNET_WIDTH}.get(name, DEFAULT_WIDTH)
     torch.manual_seed(seed)
     out_dir = Path(runs) / name
+    device = distributed.device()
+    bf16 = bf16_supported(device) if bf16 is None else bf16
     common = dict(out_dir=out_dir, epochs=epochs, batch_size=batch_size, lr=lr, seed=seed,
                   bf16=bf16, max_steps_per_epoch=max_steps_per_epoch, progress=progress,
-                  resume=not restart, device=distributed.device())
+                  resume=not restart, device=device)
     identity = {"name": name, "data": str(Path(data).resolve()), "width": width}
     path = weights_file(name, weights_dir)
     if name in SNET_FAMILY:
