@@ -240,3 +240,20 @@ def test_compare_runs_groups_seeds_and_compares_at_equal_steps(tmp_path):
     assert table.splitlines()[-1].endswith("| 10.0 | 1 |")  # env-steps/s, minutes per run
     assert (tmp_path / "train_rl.png").stat().st_size > 0
     assert json.loads((tmp_path / "train_rl.json").read_text())["equal_steps"] == 400
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning")  # SB3: action range not [-1, 1]
+def test_sub_envs_in_worker_processes_train_as_in_one(tmp_path):
+    """``subproc`` (a SubprocVecEnv, one process per sub-env) gives the in-process run row for
+    row, and a run may switch to it on resume."""
+    cfg = RLConfig(shield="depth", steps=64, envs=2, **{**TINY, "n_steps": 32, "eval_episodes": 0})
+    logs = []
+    for subproc in (False, True):
+        out = tmp_path / str(subproc)
+        train_rl(RLConfig(**{**cfg.__dict__, "out": str(out), "subproc": subproc}),
+                 progress=False)
+        logs.append(read_log(out / "depth-seed0" / "log.csv"))
+    assert logs[0] == logs[1] and len(logs[0]) >= 2
+    resumed = train_rl(RLConfig(**{**cfg.__dict__, "out": str(tmp_path / "False"), "steps": 128,
+                                   "subproc": True}), progress=False)
+    assert resumed["timesteps"] == 128

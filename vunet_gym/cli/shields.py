@@ -87,7 +87,7 @@ def _train_rl(args: argparse.Namespace) -> None:
                    scenario=args.scenario, mode=args.mode, p_min=args.p_min,
                    intervention_penalty=args.intervention_penalty,
                    eval_episodes=args.eval_episodes, eval_every=args.eval_every,
-                   envs=args.envs, batched=args.batched,
+                   envs=args.envs, batched=args.batched, subproc=args.subproc,
                    lagrangian=args.lagrangian, cost_limit=args.cost_limit,
                    lambda_lr=args.lambda_lr)
     s = train_rl(cfg)
@@ -182,6 +182,9 @@ def add_shield_commands(sub: argparse._SubParsersAction) -> None:
     rl.add_argument("--batched", action="store_true",
                     help="one vector shield over the sub-envs: the floor shield scores them all "
                     "in one FloorNet call per step, with the per-env shield's decisions")
+    rl.add_argument("--subproc", action="store_true",
+                    help="step each sub-env in its own worker process (SubprocVecEnv): the same "
+                    "episodes on more cores; may change on resume")
     rl.add_argument("--lagrangian", action="store_true",
                     help="PPO-Lag: reward - lambda * cost (collisions + falls), lambda <- max(0, "
                     "lambda + LAMBDA_LR * (mean episode cost - COST_LIMIT)) after each rollout; "

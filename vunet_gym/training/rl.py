@@ -3,7 +3,8 @@
 Wrapping order: ``PolicyObservation(Shield(TimeLimit(env)))`` in each of ``envs`` sub-envs of a
 ``DummyVecEnv``; with ``batched``, ``VecPolicyObservation(VecShield(DummyVecEnv(
 PolicyObservation(TimeLimit(env), keep=True))))``: one shield over the vector env, one batched
-model call per step (``vunet_gym.shields.vector``), the same decisions. The shield sees the
+model call per step (``vunet_gym.shields.vector``), the same decisions. With ``subproc`` a
+``SubprocVecEnv`` (one worker process per sub-env) replaces the ``DummyVecEnv``. The shield sees the
 camera (the env's full observation); the policy sees a small vector built outside the shield
 (``PolicyObservation``): goal distance and bearing, the measured twist and a coarse range scan
 from the forward depth image. The task is the env's own reward (progress to the goal, a time
@@ -62,7 +63,7 @@ import torch
 from gymnasium import spaces
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
-from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecEnvWrapper
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecEnvWrapper
 from tqdm import tqdm
 
 from vunet_gym.datasets.splits import split_buildings
@@ -183,6 +184,7 @@ class RLConfig:
     eval_every: int = 0  # timesteps between held-out evaluations (0: only at the run's end)
     envs: int = 1  # sub-envs of the vector env; a rollout is n_steps * envs steps
     batched: bool = False  # one vector shield (one model call per step) over the sub-envs
+    subproc: bool = False  # each sub-env in its own process (SubprocVecEnv): the same episodes
     lagrangian: bool = False  # PPO-Lag (module docstring)
     cost_limit: float = 0.0  # PPO-Lag: target mean cost (collisions + falls) per episode
     lambda_lr: float = 0.05  # PPO-Lag: the multiplier's step per unit of excess cost
@@ -232,15 +234,21 @@ def make_rl_env(cfg: RLConfig, split: str = "train", seed_offset: int = 0) -> gy
 
 def make_training_venv(cfg: RLConfig) -> VecEnv:
     """The vector env PPO trains on: ``cfg.envs`` sub-envs shielded one by one or (``batched``)
-    by one ``VecShield`` (module docstring)."""
+    by one ``VecShield`` in this process (module docstring); with ``subproc`` the sub-envs (and
+    per-env shields) step in worker processes, one each."""
+    vector = SubprocVecEnv if cfg.subproc else DummyVecEnv
     if not cfg.batched:
-        return DummyVecEnv([partial(make_rl_env, cfg)] * cfg.envs)
+        return vector([partial(make_rl_env, cfg)] * cfg.envs)
     if cfg.shield == "none":
         raise ValueError("batched needs a shield (--shield), got 'none'")
     from vunet_gym.shields.vector import VecShield
 
-    sub_envs = DummyVecEnv([lambda: PolicyObservation(make_task_env(cfg), keep=True)] * cfg.envs)
+    sub_envs = vector([partial(_kept_task_env, cfg)] * cfg.envs)
     return VecPolicyObservation(VecShield(sub_envs, cfg.shield, **shield_kwargs(cfg)))
+
+
+def _kept_task_env(cfg: RLConfig) -> gym.Env:
+    return PolicyObservation(make_task_env(cfg), keep=True)
 
 
 class EpisodeLogger(BaseCallback):
@@ -261,7 +269,9 @@ class EpisodeLogger(BaseCallback):
         self._cost, self._int, self._fail = np.zeros(n), np.zeros(n, int), np.zeros(n, int)
 
     def _on_step(self) -> bool:
-        rewards, dones = self.locals["rewards"], self.locals["dones"]
+        # as float32, PPO's rollout buffer's (a SubprocVecEnv hands float64 rewards over)
+        rewards = np.asarray(self.locals["rewards"], np.float32)
+        dones = self.locals["dones"]
         for i, info in enumerate(self.locals["infos"]):
             self._ret[i] += rewards[i]
             self._len[i] += 1
@@ -332,9 +342,9 @@ class Every(BaseCallback):
         return True
 
 
-RESUMABLE = ("steps", "eval_episodes", "eval_every", "batched", "out")
-"""What may change on resume (``batched`` makes the same decisions; ``out`` may be spelt
-another way or moved: the run's folder is the run)."""
+RESUMABLE = ("steps", "eval_episodes", "eval_every", "batched", "subproc", "out")
+"""What may change on resume (``batched`` makes the same decisions and ``subproc`` steps the same
+sub-envs elsewhere; ``out`` may be spelt another way or moved: the run's folder is the run)."""
 LOG_FIELDS = ["timesteps", "episode", "return", "length", "success", "cost", "cumulative_cost",
               "interventions", "failures", "lambda"]
 EVAL_FIELDS = ["timesteps", "success_rate", "cost_per_episode", "episodes"]
