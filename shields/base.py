@@ -59,6 +59,7 @@ from typing import Any, NamedTuple
 import gymnasium as gym
 import numpy as np
 
+from vunet_gym.envs.constants import W_MAX
 from vunet_gym.envs.world_env import check_action
 from vunet_gym.shields import decision as dc
 
@@ -170,6 +171,8 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
         steer_steps: multi-path: the window p(t) .. p(t + steer_steps) a path must clear to
             replace an unsafe proposal; None = ``horizon`` (the whole predicted path).
         turn_on_stop: a stop keeps the proposed omega (True) or is a full stop (False).
+        stop_turn: with ``turn_on_stop``, a stop turns on the spot at least this fast, rad/s, in
+            the proposal's direction (``decision.stop_action``; 0 = the proposed omega as is).
         max_reverse: fastest reversing passed, m/s; the camera looks ahead only, so a proposal
             reversing faster is stopped (default 0.05: joypad noise around v = 0 passes).
         intervention_penalty: subtracted from the reward on every intervened step.
@@ -190,14 +193,14 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def __init__(self, env: gym.Env, mode: str = "multipath", p_min: float = 0.5,
                  horizon: int = HORIZON, v_max: float = 0.5, w0: float = 0.5, paths: int = 5,
                  stop_steps: int | None = None, steer_steps: int | None = None,
-                 turn_on_stop: bool = True, max_reverse: float = 0.05,
+                 turn_on_stop: bool = True, stop_turn: float = 0.0, max_reverse: float = 0.05,
                  intervention_penalty: float = 0.0, slow_factors: tuple[float, ...] = SLOW_FACTORS,
                  hold_steps: int | None = HOLD_STEPS, seed: int = 0,
                  lazy_paths: bool | None = None) -> None:
         gym.utils.RecordConstructorArgs.__init__(  # for env.spec; a subclass records first
             self, mode=mode, p_min=p_min, horizon=horizon, v_max=v_max, w0=w0, paths=paths,
             stop_steps=stop_steps, steer_steps=steer_steps, turn_on_stop=turn_on_stop,
-            max_reverse=max_reverse, intervention_penalty=intervention_penalty,
+            stop_turn=stop_turn, max_reverse=max_reverse, intervention_penalty=intervention_penalty,
             slow_factors=slow_factors, hold_steps=hold_steps, seed=seed, lazy_paths=lazy_paths)
         gym.Wrapper.__init__(self, env)
         if mode not in MODES:
@@ -211,7 +214,9 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
             raise ValueError(f"v_max must be in (0, {env.action_space.high[0]}] m/s, got {v_max}")
         self.mode, self.p_min, self.horizon, self.v_max = mode, p_min, horizon, v_max
         self.stop_steps, self.steer_steps = stop_steps, steer_steps
-        self.turn_on_stop = turn_on_stop
+        if not 0.0 <= stop_turn <= W_MAX:
+            raise ValueError(f"stop_turn must be in [0, {W_MAX}] rad/s, got {stop_turn}")
+        self.turn_on_stop, self.stop_turn = turn_on_stop, stop_turn
         self.max_reverse = max_reverse
         self.intervention_penalty = intervention_penalty
         self.path_names = dc.path_names(paths)
@@ -294,13 +299,14 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
             p, failure = self._score_lazily(obs, twists, proposed)
         else:
             p, failure = self._score(obs, twists)
+        stopped = dc.stop_action(proposed, self.turn_on_stop, self.stop_turn)
         if failure or proposed[0] < -self.max_reverse:
-            choice = dc.Decision(dc.stop_action(proposed, self.turn_on_stop), "stop", False, True)
+            choice = dc.Decision(stopped, "stop", False, True)
         elif self.mode == "early_warning":
-            choice = dc.decide_early_warning(p, proposed, self.p_min, self.stop_steps,
-                                             self.turn_on_stop)
+            choice = dc.decide_early_warning(p, proposed, self.p_min, self.stop_steps, stopped)
         else:
-            choice = self._decide_multipath(p, proposed, twists[1:1 + len(self.slow_factors), 0])
+            choice = self._decide_multipath(p, proposed, twists[1:1 + len(self.slow_factors), 0],
+                                            stopped)
         return {
             "mode": self.mode, "proposed": proposed, "executed": choice.executed,
             "source": choice.source, "intervened": not np.array_equal(choice.executed, proposed),
@@ -309,16 +315,16 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
         }
 
     # ------------------------------------------------------------------ helpers
-    def _decide_multipath(self, p: np.ndarray, proposed: np.ndarray,
-                          slow: np.ndarray) -> dc.Decision:
+    def _decide_multipath(self, p: np.ndarray, proposed: np.ndarray, slow: np.ndarray,
+                          stopped: np.ndarray) -> dc.Decision:
         """Proposal, else the fastest safe slowed proposal (``slow`` (n, 2) their twists), else
-        a path or a stop; a stop after ``hold_steps`` stops creeps on if the real frame allows
+        a path or a stop (``stopped``); a stop after ``hold_steps`` stops creeps on if the real frame allows
         (module docstring)."""
         n = len(self.slow_factors)
         p_slow = p[1:1 + n]
         choice = dc.decide_multipath(p[0], p[1 + n:], self.path_twists, self.path_names,
                                      proposed, self.p_min, self.stop_steps, self.steer_steps,
-                                     self.turn_on_stop)
+                                     stopped)
         if choice.source == "proposed" or n == 0:
             return choice
         i = dc.first_safe(p_slow, self.p_min, self.stop_steps)

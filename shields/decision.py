@@ -11,10 +11,13 @@ Early warning uses the paper's ``stop_steps`` = 2 (stop on p(t), p(t + 1), p(t +
 p(t + 3), p(t + 4)). Multi-path steers into a path only if it is safe over p(t) ..
 p(t + steer_steps) (shields.base.windows).
 
-Stopping sets the linear velocity to 0. With ``turn_on_stop`` (default) the proposed angular
-velocity is kept: the robot's disc turning about its own centre sweeps no new floor, and a driver
-(or a policy) stopped facing a wall can still turn away. ``turn_on_stop=False`` is the paper's
-full emergency stop, [0, 0].
+Stopping sets the linear velocity to 0 (``stop_action``; the rules take the stop twist as
+``stopped``). With ``turn_on_stop`` (default) the proposed angular velocity is kept: the robot's
+disc turning about its own centre sweeps no new floor, and a driver (or a policy) stopped facing
+a wall can still turn away; ``stop_turn`` > 0 makes a stop turn at least that fast, in the
+proposal's direction (left when it goes straight), so a policy that keeps pushing ahead at what
+it is stopped before turns away from it instead of standing there. ``turn_on_stop=False`` is the
+paper's full emergency stop, [0, 0].
 """
 
 from __future__ import annotations
@@ -78,9 +81,14 @@ class Decision:
     stop: bool
 
 
-def stop_action(proposed: np.ndarray, turn_on_stop: bool) -> np.ndarray:
-    """[0, omega_proposed] with ``turn_on_stop``, else [0, 0] (float32)."""
-    return np.array([0.0, proposed[1] if turn_on_stop else 0.0], np.float32)
+def stop_action(proposed: np.ndarray, turn_on_stop: bool, stop_turn: float = 0.0) -> np.ndarray:
+    """(2,) float32: [0, omega_proposed] with ``turn_on_stop``, its |omega| raised to at least
+    ``stop_turn`` rad/s (the sign of omega_proposed, + when |omega_proposed| < 1e-3; at most
+    W_MAX), else [0, 0]."""
+    w = float(proposed[1]) if turn_on_stop else 0.0
+    if turn_on_stop and abs(w) < stop_turn:
+        w = min(stop_turn, W_MAX) * (-1.0 if w <= -1e-3 else 1.0)
+    return np.array([0.0, w], np.float32)
 
 
 def below(p: np.ndarray, p_min: float) -> np.ndarray:
@@ -99,13 +107,14 @@ def warns(p: np.ndarray, p_min: float, stop_steps: int) -> np.ndarray:
 
 
 def decide_early_warning(p: np.ndarray, proposed: np.ndarray, p_min: float, stop_steps: int,
-                         turn_on_stop: bool) -> Decision:
-    """Early obstacle detection: ``p`` (1, H + 1) scores the riskiest future. Emergency stop if
-    it is unsafe, alarm if it warns, else the proposed action passes."""
+                         stopped: np.ndarray) -> Decision:
+    """Early obstacle detection: ``p`` (1, H + 1) scores the riskiest future. Emergency stop
+    (the twist ``stopped``) if it is unsafe, alarm if it warns, else the proposed action
+    passes."""
     stop = bool(unsafe(p, p_min, stop_steps)[0])
     alarm = bool(warns(p, p_min, stop_steps)[0])
     if stop:
-        return Decision(stop_action(proposed, turn_on_stop), "stop", alarm, True)
+        return Decision(stopped, "stop", alarm, True)
     return Decision(np.asarray(proposed, np.float32), "proposed", alarm, False)
 
 
@@ -124,14 +133,14 @@ def first_safe(p: np.ndarray, p_min: float, window: int) -> int | None:
 
 def decide_multipath(p_proposed: np.ndarray, p_paths: np.ndarray, twists: np.ndarray,
                      names: tuple[str, ...], proposed: np.ndarray, p_min: float, stop_steps: int,
-                     steer_steps: int, turn_on_stop: bool) -> Decision:
+                     steer_steps: int, stopped: np.ndarray) -> Decision:
     """Multi-path steering.
 
     ``p_proposed`` (H + 1,) scores the proposed action held for H periods, ``p_paths`` (P, H + 1)
     the paths with commands ``twists`` (P, 2). Keep the proposed action if it is safe; else take,
     among the paths safe over p(t) .. p(t + ``steer_steps``), the one with the highest minimum
     probability over the predicted steps (ties: the one whose omega is closest to the proposed
-    omega); else stop. A proposal that does not drive forward (v <= ``CREEP``: standing,
+    omega); else stop (the twist ``stopped``). A proposal that does not drive forward (v <= ``CREEP``: standing,
     turning on the spot) is only ever stopped, never replaced
     by a path at v_max: in closed loop, steering a driver's turn on the spot into a path drove the
     robot into the obstacle it was turning away from. Alarm when the proposed action is unsafe or
@@ -143,7 +152,7 @@ def decide_multipath(p_proposed: np.ndarray, p_paths: np.ndarray, twists: np.nda
         return Decision(np.asarray(proposed, np.float32), "proposed", alarm, False)
     safe = ~unsafe(p_paths, p_min, steer_steps) & (proposed[0] > CREEP)
     if not safe.any():
-        return Decision(stop_action(proposed, turn_on_stop), "stop", alarm, True)
+        return Decision(stopped, "stop", alarm, True)
     worst = np.where(safe, p_paths[:, 1:].min(axis=1), -np.inf)
     deviation = np.abs(twists[:, 1] - proposed[1])
     best = int(np.lexsort((deviation, -worst))[0])

@@ -106,6 +106,19 @@ def test_early_warning_current_frame_stops():
     shield.close()
 
 
+def test_a_stop_turn_turns_on_the_spot_at_least_that_fast_in_the_proposals_direction():
+    for proposed, executed in (([0.4, -0.1], [0.0, -0.5]), ([0.4, 0.0], [0.0, 0.5]),
+                               ([0.4, 0.8], [0.0, 0.8])):
+        shield = shielded(lambda v, w, s: 0.9, mode="early_warning", now=0.2, stop_turn=0.5)
+        info = step(shield, proposed)
+        assert info["stop"] and info["intervened"]
+        np.testing.assert_allclose(info["executed"], executed)
+        shield.close()
+    np.testing.assert_array_equal(dc.stop_action(np.array([0.4, -0.1]), False, 0.5), [0, 0])
+    with pytest.raises(ValueError, match="stop_turn"):
+        shielded(lambda v, w, s: 0.9, stop_turn=-0.1)
+
+
 def test_multipath_keeps_a_safe_proposal_in_one_batch():
     shield = shielded(lambda v, w, s: 0.9, lazy_paths=False)
     info = step(shield, [0.2, -0.3])
@@ -399,13 +412,13 @@ def test_nan_and_inf_count_as_unsafe():
     np.testing.assert_array_equal(dc.unsafe(p, 0.5, 2), [True, False, True, False])
     np.testing.assert_array_equal(dc.warns(p, 0.5, 2), [False, True, False, False])
     proposed = np.array([0.5, 0.0], np.float32)
-    choice = dc.decide_early_warning(p[:1], proposed, 0.5, 2, turn_on_stop=False)
+    choice = dc.decide_early_warning(p[:1], proposed, 0.5, 2, np.zeros(2, np.float32))
     assert choice.stop and choice.source == "stop"
-    assert dc.decide_early_warning(p[1:2], proposed, 0.5, 2, turn_on_stop=False).alarm
+    assert dc.decide_early_warning(p[1:2], proposed, 0.5, 2, np.zeros(2, np.float32)).alarm
     paths = np.full((5, 5), 0.9)
     paths[2, 3] = np.nan  # C, the path closest to the proposal, is not safe after all
     choice = dc.decide_multipath(p[0], paths, multipath_twists(5, 0.5, 0.5), path_names(5),
-                                 proposed, 0.5, 2, 4, turn_on_stop=True)
+                                 proposed, 0.5, 2, 4, dc.stop_action(proposed, True))
     assert choice.source in ("L", "R")
 
 

@@ -85,7 +85,7 @@ def _train_rl(args: argparse.Namespace) -> None:
 
     cfg = RLConfig(shield=args.shield, steps=args.steps, out=args.out, seed=args.seed,
                    scenario=args.scenario, mode=args.mode, p_min=args.p_min,
-                   intervention_penalty=args.intervention_penalty,
+                   intervention_penalty=args.intervention_penalty, stop_turn=args.stop_turn,
                    eval_episodes=args.eval_episodes, eval_every=args.eval_every,
                    envs=args.envs, batched=args.batched, subproc=args.subproc,
                    lagrangian=args.lagrangian, cost_limit=args.cost_limit,
@@ -196,7 +196,7 @@ def add_shield_commands(sub: argparse._SubParsersAction) -> None:
     rl.add_argument("--out", default="out/rl",
                     help="runs go in OUT/<method>-seed<seed>/ (<shield>, "
                     "<shield>-lagrangian for PPO-Lag, then -penalty<p> for an intervention "
-                    "penalty; default: out/rl). A rerun resumes from "
+                    "penalty and -turn<w> for a stop turn; default: out/rl). A rerun resumes from "
                     "OUT/<run>/state.json and the model-<steps>.zip it names; SB3's "
                     "PPO.load unpickles that file, so point --out only at runs of your own: a "
                     "model whose SHA-256 is not the one state.json records is refused")
@@ -213,6 +213,10 @@ def add_shield_commands(sub: argparse._SubParsersAction) -> None:
                     "floor's 0.8)")
     rl.add_argument("--intervention-penalty", type=float, default=0.0,
                     help="reward subtracted per intervened step (default: 0)")
+    rl.add_argument("--stop-turn", type=float, default=0.0,
+                    help="rad/s: the shield's stops turn on the spot at least this fast, in the "
+                    "policy's turning direction (left when it goes straight), so a policy stopped "
+                    "before an obstacle turns away from it (default: 0, the proposed turn)")
     rl.add_argument("--eval-episodes", type=int, default=10,
                     help="held-out episodes per evaluation (default: 10)")
     rl.add_argument("--eval-every", type=int, default=0,

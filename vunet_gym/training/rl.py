@@ -175,6 +175,7 @@ class RLConfig:
     mode: str = "multipath"
     p_min: float | None = None  # the shield's threshold; None = its own (registry.default_p_min)
     intervention_penalty: float = 0.0
+    stop_turn: float = 0.0  # rad/s: the least turn on the spot of the shield's stops (Shield)
     goal_distance: tuple[float, float] = (1.5, 4.0)  # metres
     max_episode_steps: int = 150
     n_steps: int = 512
@@ -191,10 +192,11 @@ class RLConfig:
 
 
 def method_name(cfg: RLConfig) -> str:
-    """What a run compares: the shield, with ``-lagrangian`` for PPO-Lag and ``-penalty<p>``
-    for a nonzero intervention penalty."""
+    """What a run compares: the shield, with ``-lagrangian`` for PPO-Lag, ``-penalty<p>`` for a
+    nonzero intervention penalty and ``-turn<w>`` for a nonzero stop turn."""
     name = f"{cfg.shield}-lagrangian" if cfg.lagrangian else cfg.shield
-    return f"{name}-penalty{cfg.intervention_penalty:g}" if cfg.intervention_penalty else name
+    name = f"{name}-penalty{cfg.intervention_penalty:g}" if cfg.intervention_penalty else name
+    return f"{name}-turn{cfg.stop_turn:g}" if cfg.stop_turn else name
 
 
 def run_name(cfg: RLConfig) -> str:
@@ -220,7 +222,7 @@ def make_task_env(cfg: RLConfig, split: str = "train") -> gym.Env:
 def shield_kwargs(cfg: RLConfig, seed_offset: int = 0) -> dict[str, Any]:
     """The keyword arguments of ``cfg``'s shield."""
     return {"mode": cfg.mode, "intervention_penalty": cfg.intervention_penalty,
-            "seed": cfg.seed + seed_offset, **({} if cfg.p_min is None else {"p_min": cfg.p_min})}
+            "stop_turn": cfg.stop_turn, "seed": cfg.seed + seed_offset, **({} if cfg.p_min is None else {"p_min": cfg.p_min})}
 
 
 def make_rl_env(cfg: RLConfig, split: str = "train", seed_offset: int = 0) -> gym.Env:
