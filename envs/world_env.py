@@ -13,9 +13,9 @@ control period (1/3 s by default). Finite out-of-range values are clipped (the e
 ``Dict``: ``image`` (S, S, 3) uint8 camera view at this step (``config["image_view"]`` picks
 fisheye / equirect / dual_fisheye; shapes differ accordingly), ``prev_image`` the view one
 step earlier (both left out, and not rendered, with ``image_view=None``: for policies that see
-only depth and the goal), ``twist`` (2,) float32 the measured (odometry) twist over the last period, ``goal``
-(2,) float32 [distance m, bearing rad] of the goal in the robot frame (bearing > 0 = to the
-left). With ``config["depth"]`` also ``depth`` (h, w) float32 metres (0 = invalid).
+only depth and the goal), ``twist`` (2,) float32 the measured (odometry) twist over the last
+period, ``goal`` (2,) float32 [distance m, bearing rad] of the goal in the robot frame (bearing
+> 0 = to the left). With ``config["depth"]`` also ``depth`` (h, w) float32 metres (0 = invalid).
 
 ## Rewards
 ``progress_weight * (previous goal distance - goal distance) - time_penalty``, minus

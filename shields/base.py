@@ -318,8 +318,8 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def _decide_multipath(self, p: np.ndarray, proposed: np.ndarray, slow: np.ndarray,
                           stopped: np.ndarray) -> dc.Decision:
         """Proposal, else the fastest safe slowed proposal (``slow`` (n, 2) their twists), else
-        a path or a stop (``stopped``); a stop after ``hold_steps`` stops creeps on if the real frame allows
-        (module docstring)."""
+        a path or a stop (``stopped``); a stop after ``hold_steps`` stops creeps on if the real
+        frame allows (module docstring)."""
         n = len(self.slow_factors)
         p_slow = p[1:1 + n]
         choice = dc.decide_multipath(p[0], p[1 + n:], self.path_twists, self.path_names,

@@ -140,9 +140,9 @@ def decide_multipath(p_proposed: np.ndarray, p_paths: np.ndarray, twists: np.nda
     the paths with commands ``twists`` (P, 2). Keep the proposed action if it is safe; else take,
     among the paths safe over p(t) .. p(t + ``steer_steps``), the one with the highest minimum
     probability over the predicted steps (ties: the one whose omega is closest to the proposed
-    omega); else stop (the twist ``stopped``). A proposal that does not drive forward (v <= ``CREEP``: standing,
-    turning on the spot) is only ever stopped, never replaced
-    by a path at v_max: in closed loop, steering a driver's turn on the spot into a path drove the
+    omega); else stop (the twist ``stopped``). A proposal that does not drive forward (v <=
+    ``CREEP``: standing, turning on the spot) is only ever stopped, never replaced by a path at
+    v_max: in closed loop, steering a driver's turn on the spot into a path drove the
     robot into the obstacle it was turning away from. Alarm when the proposed action is unsafe or
     warns.
     """

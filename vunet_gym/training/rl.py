@@ -222,7 +222,8 @@ def make_task_env(cfg: RLConfig, split: str = "train") -> gym.Env:
 def shield_kwargs(cfg: RLConfig, seed_offset: int = 0) -> dict[str, Any]:
     """The keyword arguments of ``cfg``'s shield."""
     return {"mode": cfg.mode, "intervention_penalty": cfg.intervention_penalty,
-            "stop_turn": cfg.stop_turn, "seed": cfg.seed + seed_offset, **({} if cfg.p_min is None else {"p_min": cfg.p_min})}
+            "stop_turn": cfg.stop_turn, "seed": cfg.seed + seed_offset,
+            **({} if cfg.p_min is None else {"p_min": cfg.p_min})}
 
 
 def make_rl_env(cfg: RLConfig, split: str = "train", seed_offset: int = 0) -> gym.Env:
