@@ -13,11 +13,15 @@ A shield sits between a driver (teleoperator or policy) and the env. Each ``step
    safe proposal, else drives the fastest slowed proposal that is safe over the stop window,
    else steers along a path or stops.
 
-No fixed point (multi-path): after ``hold_steps`` consecutive stops the slowest slowed proposal
-("creep") is driven whenever the real current frame alone finds its footprint safe (p(t) >=
-p_min): the predicted frames can be wrong for good on an unchanged view (blurred, or a person
+No fixed point: after ``hold_steps`` consecutive stops, multi-path drives the slowest slowed
+proposal ("creep") whenever the real current frame alone finds its footprint safe (p(t) >=
+p_min), and early warning passes the proposal ("release") whenever the riskiest future's p(t)
+is safe, for as long as it stays so (a release does not end the hold; a step that passes on its
+own does): the predicted frames can be wrong for good on an unchanged view (blurred, or a person
 who never walks in), the real frame can not, so a shield never holds a robot still forever on a
-frame whose next step it finds clear.
+frame whose next step it finds clear. (Early warning on the test buildings held a careful
+driver 10.7 s beside a person its future maps kept walking into the path; docs/experiments.md,
+session 18.)
 
 Fail safe, for genuine prediction failures only: if scoring raises one of ``PREDICTION_ERRORS``
 (what a numerical runtime raises: torch's RuntimeError, FloatingPointError, MemoryError; a
@@ -31,12 +35,12 @@ the observation at every reset, with a ValueError that names the entry and what 
 Reversing faster than ``max_reverse`` is stopped too: the camera cannot see behind.
 
 ``info["shield"]`` (deterministic, no wall-clock times): ``mode``; ``proposed`` and ``executed``
-(2,) float32 [v m/s, omega rad/s]; ``source`` ("proposed", a path name, or "stop");
-``intervened`` (executed != proposed), ``alarm``, ``stop`` (bool); ``failure`` ("" when none);
-``rows`` (names of the scored candidates), ``twists`` (rows, 2) their commands and
-``probabilities`` (rows, horizon + 1) float32, NaN after a failure and where a lazy shield did
-not need the score (see "Lazy decisions"). ``info["cost"]`` is 1.0 on a collision or fall
-(Safety-Gymnasium).
+(2,) float32 [v m/s, omega rad/s]; ``source`` ("proposed", "release", a slowed row, "creep", a
+path name, or "stop"); ``intervened`` (executed != proposed), ``alarm``, ``stop`` (bool);
+``failure`` ("" when none); ``rows`` (names of the scored candidates), ``twists`` (rows, 2) their
+commands and ``probabilities`` (rows, horizon + 1) float32, NaN after a failure and where a lazy
+shield did not need the score (see "Lazy decisions"). ``info["cost"]`` is 1.0 on a collision or
+fall (Safety-Gymnasium).
 
 Lazy decisions (``lazy_paths``): a multi-path shield scores the rows in the order the rules read
 them and stops as soon as the decision is known: the proposal; if it is unsafe, its slowed
@@ -178,8 +182,9 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
         intervention_penalty: subtracted from the reward on every intervened step.
         slow_factors: multi-path: the proposal scaled by these (v and omega) are candidates too,
             tried fastest first before a path or a stop (() = none, the paper's rule).
-        hold_steps: multi-path: stops in a row after which the slowest slowed proposal creeps
-            on when the real frame finds it safe (None = never; needs ``slow_factors``).
+        hold_steps: stops in a row after which multi-path creeps on (the slowest slowed
+            proposal; needs ``slow_factors``) and early warning releases the proposal when the
+            real frame finds the next period safe (module docstring; None = never).
         seed: seed of the shield's own generator ``self.rng``.
         lazy_paths: score only the rows a decision needs, with the same decision (module
             docstring); None = the class's ``lazy_paths``, False = score every row every step.
@@ -283,7 +288,8 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
         info.setdefault("cost", float(info.get("collision", False) or info.get("fall", False)))
         info["shield"] = verdict
         self._obs = obs
-        self._stops = self._stops + 1 if verdict["stop"] else 0
+        self._stops = (self._stops + 1 if verdict["stop"]
+                       else self._stops if verdict["source"] == "release" else 0)
         return obs, reward, terminated, truncated, info
 
     def assess(self, action, obs: dict[str, np.ndarray] | None = None) -> dict[str, Any]:
@@ -304,6 +310,10 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
             choice = dc.Decision(stopped, "stop", False, True)
         elif self.mode == "early_warning":
             choice = dc.decide_early_warning(p, proposed, self.p_min, self.stop_steps, stopped)
+            if choice.stop and self._held() and proposed[0] > dc.CREEP and \
+                    dc.first_safe(p, self.p_min, 0) == 0:
+                choice = dc.Decision(np.asarray(proposed, np.float32), "release", choice.alarm,
+                                     False)
         else:
             choice = self._decide_multipath(p, proposed, twists[1:1 + len(self.slow_factors), 0],
                                             stopped)
@@ -330,11 +340,14 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
         i = dc.first_safe(p_slow, self.p_min, self.stop_steps)
         if i is not None:
             return dc.Decision(slow[i].astype(np.float32), self.slow_names[i], choice.alarm, False)
-        held = self.hold_steps is not None and self._stops >= self.hold_steps
-        if choice.stop and held and proposed[0] > dc.CREEP and \
+        if choice.stop and self._held() and proposed[0] > dc.CREEP and \
                 dc.first_safe(p_slow[-1:], self.p_min, 0) == 0:
             return dc.Decision(slow[-1].astype(np.float32), "creep", choice.alarm, False)
         return choice
+
+    def _held(self) -> bool:
+        """The robot has been held ``hold_steps`` stops in a row (releases included)."""
+        return self.hold_steps is not None and self._stops >= self.hold_steps
 
     def candidates(self, proposed: np.ndarray) -> tuple[tuple[str, ...], np.ndarray]:
         """Names and twist sequences (rows, H, 2) scored for the ``proposed`` action (2,)."""

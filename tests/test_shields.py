@@ -298,6 +298,24 @@ def test_a_stop_is_not_a_fixed_point_on_a_clear_real_frame():
     blocked = shielded(lambda v, w, s: 0.1, now=0.1, slow_factors=(0.5, 0.25), hold_steps=3)
     assert all(step(blocked, [0.3, 0.0])["source"] == "stop" for _ in range(6))
     shield.close()
+
+
+def test_early_warning_releases_a_held_proposal_while_the_real_frame_is_clear():
+    """Early warning, the predicted frames straight ahead blocked, the real frame clear: after
+    ``hold_steps`` stops the proposal passes as long as the real frame stays clear (the hold
+    does not start again); a proposal that passes on its own (a curve, clear here) ends the
+    hold; with the real frame blocked the stop holds."""
+    shield = shielded(lambda v, w, s: 0.9 if w > 0 else 0.1, mode="early_warning", hold_steps=3)
+    sources = [step(shield, [0.3, 0.0])["source"] for _ in range(5)]
+    assert sources == ["stop"] * 3 + ["release"] * 2
+    released = step(shield, [0.3, 0.0])
+    assert released["source"] == "release" and not released["intervened"] and released["alarm"]
+    np.testing.assert_allclose(released["executed"], [0.3, 0.0])
+    assert step(shield, [0.3, 0.3])["source"] == "proposed"
+    assert step(shield, [0.3, 0.0])["source"] == "stop"
+    blocked = shielded(lambda v, w, s: 0.1, mode="early_warning", now=0.1, hold_steps=3)
+    assert all(step(blocked, [0.3, 0.0])["source"] == "stop" for _ in range(6))
+    shield.close()
     blocked.close()
 
 
