@@ -34,6 +34,7 @@ from typing import Any, Protocol
 import gymnasium as gym
 import numpy as np
 
+from vunet_gym.envs.constants import CONTROL_PERIOD
 from vunet_gym.models.footprint import (
     LOOKAHEAD,
     floor_points,
@@ -83,10 +84,10 @@ class FutureFloorEstimator(Protocol):
 
 
 def path_probabilities(maps: np.ndarray, twists: np.ndarray,
-                       lookahead: float = LOOKAHEAD) -> np.ndarray:
+                       lookahead: float | np.ndarray = LOOKAHEAD) -> np.ndarray:
     """(R, H + 1) float32 traversable probabilities of rows ``twists`` (R, 2) held for H
     periods, from future floor ``maps`` (K, S, S), K >= H + 1 (module docstring); ``H`` is
-    ``K - 1``."""
+    ``K - 1``; ``lookahead`` metres, one or (R,) one per row."""
     horizon = len(maps) - 1
     masks = path_masks(twists, horizon + 1, lookahead=lookahead)  # (R, H + 1, S, S)
     ends = np.minimum(maps, np.concatenate([maps[1:], maps[-1:]]))  # period start and end
@@ -108,16 +109,21 @@ class FloorShield(Shield):
         memory_decay: floor memory (module docstring): how far toward free (probability per
             control period, > 0) a remembered map relaxes; None = no memory.
         memory_range: metres from the robot's centre within which the memory counts.
+        min_reach: metres of arc the first period's footprint reaches at least (travel +
+            lookahead, longer for slow rows): a slowed or slow row may not drive the robot
+            into less floor than this seen free, where the maps miss close obstacles; 0 = none.
     """
 
     def __init__(self, env: gym.Env, mode: str = "multipath",
                  floornet: FutureFloorEstimator | None = None, lookahead: float = LOOKAHEAD,
                  p_min: float = FLOOR_P_MIN, memory_decay: float | None = None,
-                 memory_range: float = MEMORY_RANGE, **shield_kwargs: Any) -> None:
+                 memory_range: float = MEMORY_RANGE, min_reach: float = 0.0,
+                 **shield_kwargs: Any) -> None:
         gym.utils.RecordConstructorArgs.__init__(self, mode=mode, floornet=floornet,
                                                  lookahead=lookahead, p_min=p_min,
                                                  memory_decay=memory_decay,
                                                  memory_range=memory_range,
+                                                 min_reach=min_reach,
                                                  **shield_kwargs, _disable_deepcopy=True)
         super().__init__(env, mode, p_min=p_min, **shield_kwargs)
         if not lookahead >= 0.0:
@@ -127,7 +133,9 @@ class FloorShield(Shield):
                              f"{memory_decay}")
         if not memory_range > 0.0:
             raise ValueError(f"memory_range must be > 0 m, got {memory_range}")
-        self.memory_decay, self.memory_range = memory_decay, memory_range
+        if not min_reach >= 0.0:
+            raise ValueError(f"min_reach must be >= 0 m, got {min_reach}")
+        self.memory_decay, self.memory_range, self.min_reach = memory_decay, memory_range, min_reach
         self._memory: np.ndarray | None = None  # the fused map of the frame ``_fused`` numbers
         self._recalled: np.ndarray | None = None  # the near recall fused into every map of it
         self._frame, self._fused = 0, -1  # observations since reset; the last one fused
@@ -182,4 +190,7 @@ class FloorShield(Shield):
         maps = maps[0, :self.horizon + 1]
         if self.memory_decay is not None and obs is self._obs and np.isfinite(maps).all():
             maps = self._remember(maps)
-        return path_probabilities(maps, twists[:, 0], self.lookahead)
+        held = twists[:, 0]
+        lookahead = np.maximum(self.lookahead, self.min_reach - np.maximum(held[:, 0], 0.0)
+                               * CONTROL_PERIOD)
+        return path_probabilities(maps, held, lookahead)
