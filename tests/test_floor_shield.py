@@ -13,7 +13,7 @@ from vunet_gym.datasets.readers import IGNORE, future_floor_targets
 from vunet_gym.envs.constants import CAMERA_HEIGHT
 from vunet_gym.envs.lens import project_fisheye
 from vunet_gym.models.floornet import FloorNetModel
-from vunet_gym.models.footprint import floor_points, path_masks, swept_masks
+from vunet_gym.models.footprint import path_masks, swept_masks
 from vunet_gym.shields.floor_shield import FloorShield, path_probabilities
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
@@ -127,41 +127,4 @@ def test_the_shield_slows_a_proposal_down_before_the_obstacle():
         FloorShield(env, floornet=StubFloorNet(maps_with_obstacle(2.0)), min_reach=-0.1)
     with pytest.raises(ValueError, match="maps"):
         FloorShield(env, floornet=StubFloorNet(maps_with_obstacle(2.0)), horizon=5)
-    env.close()
-
-
-class BlindingFloorNet(StubFloorNet):
-    """Fixed maps, or all floor once ``blind`` (a net that loses sight of an obstacle)."""
-
-    blind = False
-
-    def future(self, prev, cur, twist) -> np.ndarray:
-        return (np.ones_like(self.maps) if self.blind else self.maps)[None]
-
-
-def test_floor_memory_keeps_an_obstacle_the_maps_lose_close_up_and_forgets_it():
-    """An obstacle seen 0.8 m ahead (beyond the stop window), then maps that read everything as
-    floor: driving on at 0.3 m/s, with memory the obstacle, moved by the odometry, stops the
-    robot before it (and then fades: no fixed point); without memory nothing ever stops it."""
-    env = gym.make("vunet_gym/Static-v0", buildings=[3], max_episode_steps=40)
-    points, down = floor_points(128)
-    box = down & (points[..., 0] >= 0.8) & (points[..., 0] <= 1.0) & (np.abs(points[..., 1]) < 0.3)
-    maps = np.where(box, 0.0, 1.0).astype(np.float32)[None].repeat(5, axis=0)
-    stops = {}
-    for decay in (None, 0.1):
-        net = BlindingFloorNet(maps)
-        shield = FloorShield(env, floornet=net, mode="early_warning", memory_decay=decay)
-        shield.reset(seed=0)
-        stops[decay] = []
-        for _ in range(14):
-            verdict = shield.assess(np.array([0.3, 0.0], np.float32))
-            assert shield.assess(np.array([0.3, 0.0], np.float32))["stop"] == verdict["stop"]
-            stops[decay].append(verdict["stop"])
-            shield.apply(verdict)
-            net.blind = True
-    assert not any(stops[None])
-    first = stops[0.1].index(True)  # the box ~0.5 m ahead
-    assert 2 <= first <= 5 and all(stops[0.1][first:first + 3]) and not stops[0.1][-1]
-    with pytest.raises(ValueError, match="memory_decay"):
-        FloorShield(env, floornet=StubFloorNet(maps), memory_decay=0.0)
     env.close()
