@@ -37,6 +37,7 @@ def test_run_names_keep_methods_apart():
     assert run_name(RLConfig(lagrangian=True)) == "none-lagrangian-seed0"
     assert run_name(RLConfig(shield="floor", intervention_penalty=0.1)) == \
         "floor-penalty0.1-seed0"
+    assert run_name(RLConfig(shield="floor", stop_turn=1.0, seed=1)) == "floor-turn1-seed1"
 
 
 def test_the_camera_is_rendered_only_for_shields_that_read_it():
