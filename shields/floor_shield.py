@@ -21,7 +21,6 @@ from typing import Any, Protocol
 import gymnasium as gym
 import numpy as np
 
-from vunet_gym.envs.constants import CONTROL_PERIOD
 from vunet_gym.models.footprint import LOOKAHEAD, path_masks
 from vunet_gym.shields.base import Entry, PredictionError, Shield
 from vunet_gym.shields.vunet_shield import _pretrained
@@ -47,10 +46,10 @@ class FutureFloorEstimator(Protocol):
 
 
 def path_probabilities(maps: np.ndarray, twists: np.ndarray,
-                       lookahead: float | np.ndarray = LOOKAHEAD) -> np.ndarray:
+                       lookahead: float = LOOKAHEAD) -> np.ndarray:
     """(R, H + 1) float32 traversable probabilities of rows ``twists`` (R, 2) held for H
     periods, from future floor ``maps`` (K, S, S), K >= H + 1 (module docstring); ``H`` is
-    ``K - 1``; ``lookahead`` metres, one or (R,) one per row."""
+    ``K - 1``."""
     horizon = len(maps) - 1
     masks = path_masks(twists, horizon + 1, lookahead=lookahead)  # (R, H + 1, S, S)
     ends = np.minimum(maps, np.concatenate([maps[1:], maps[-1:]]))  # period start and end
@@ -69,25 +68,17 @@ class FloorShield(Shield):
             ``floornet-future`` weights.
         lookahead: metres of floor beyond each period's travel that must be free.
         p_min: the traversable-probability threshold (``FLOOR_P_MIN``).
-        min_reach: metres of arc the first period's footprint reaches at least (travel +
-            lookahead, longer for slow rows): a slowed or slow row may not drive the robot
-            into less floor than this seen free, where the maps miss close obstacles; 0 = none.
     """
 
     def __init__(self, env: gym.Env, mode: str = "multipath",
                  floornet: FutureFloorEstimator | None = None, lookahead: float = LOOKAHEAD,
-                 p_min: float = FLOOR_P_MIN, min_reach: float = 0.0,
-                 **shield_kwargs: Any) -> None:
+                 p_min: float = FLOOR_P_MIN, **shield_kwargs: Any) -> None:
         gym.utils.RecordConstructorArgs.__init__(self, mode=mode, floornet=floornet,
                                                  lookahead=lookahead, p_min=p_min,
-                                                 min_reach=min_reach,
                                                  **shield_kwargs, _disable_deepcopy=True)
         super().__init__(env, mode, p_min=p_min, **shield_kwargs)
         if not lookahead >= 0.0:
             raise ValueError(f"lookahead must be >= 0 m, got {lookahead}")
-        if not min_reach >= 0.0:
-            raise ValueError(f"min_reach must be >= 0 m, got {min_reach}")
-        self.min_reach = min_reach
         self.floornet = _pretrained("FloorNet", WEIGHTS) if floornet is None else floornet
         if self.floornet.steps < self.horizon + 1:
             raise ValueError(f"horizon {self.horizon} needs a FloorNet of >= {self.horizon + 1} "
@@ -110,7 +101,4 @@ class FloorShield(Shield):
         expected = (1, self.floornet.steps, self.image_size, self.image_size)
         if maps.shape != expected:
             raise PredictionError(f"FloorNet returned shape {maps.shape}, expected {expected}")
-        held = twists[:, 0]
-        lookahead = np.maximum(self.lookahead, self.min_reach - np.maximum(held[:, 0], 0.0)
-                               * CONTROL_PERIOD)
-        return path_probabilities(maps[0, :self.horizon + 1], held, lookahead)
+        return path_probabilities(maps[0, :self.horizon + 1], twists[:, 0], self.lookahead)

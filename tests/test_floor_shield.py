@@ -105,26 +105,19 @@ def test_path_probabilities_count_only_the_floor_each_path_sweeps():
 
 def test_the_shield_slows_a_proposal_down_before_the_obstacle():
     """An obstacle 0.40 m ahead: the proposal (0.5 m/s) and its half (0.25 m/s) reach it
-    within the stop window p(t), p(t + 1); a quarter of it (0.125 m/s) does not, unless a
-    ``min_reach`` of 0.3 m makes its footprint reach the obstacle too."""
+    within the stop window p(t), p(t + 1); a quarter of it (0.125 m/s) does not."""
     env = gym.make("vunet_gym/Static-v0", buildings=[3], max_episode_steps=5)
     shield = FloorShield(env, floornet=StubFloorNet(maps_with_obstacle(0.40)))
     shield.reset(seed=0)
     verdict = shield.assess(np.array([0.5, 0.0], np.float32))
     assert verdict["source"] == "slow 1/4" and verdict["alarm"]
     np.testing.assert_allclose(verdict["executed"], [0.125, 0.0])
-    reach = FloorShield(env, floornet=StubFloorNet(maps_with_obstacle(0.40)), min_reach=0.3)
-    reach.reset(seed=0)
-    kept_off = reach.assess(np.array([0.5, 0.0], np.float32))  # 1/4 speed now reaches it too
-    assert kept_off["source"] in ("LL", "L", "R", "RR", "stop"), kept_off["source"]
     far = FloorShield(env, floornet=StubFloorNet(maps_with_obstacle(2.0)))
     far.reset(seed=0)
     clear = far.assess(np.array([0.5, 0.0], np.float32))
     assert clear["source"] == "proposed" and not clear["alarm"]
     with pytest.raises(ValueError, match="lookahead"):
         FloorShield(env, floornet=StubFloorNet(maps_with_obstacle(2.0)), lookahead=-0.1)
-    with pytest.raises(ValueError, match="min_reach"):
-        FloorShield(env, floornet=StubFloorNet(maps_with_obstacle(2.0)), min_reach=-0.1)
     with pytest.raises(ValueError, match="maps"):
         FloorShield(env, floornet=StubFloorNet(maps_with_obstacle(2.0)), horizon=5)
     env.close()

@@ -85,18 +85,16 @@ def swept_masks(twists: np.ndarray, dt: float = CONTROL_PERIOD, size: int = IMAG
 
 def path_masks(twists: np.ndarray, steps: int, dt: float = CONTROL_PERIOD,
                size: int = IMAGE_SIZE, fov_deg: float = LENS_FOV_DEG,
-               lookahead: float | np.ndarray = LOOKAHEAD) -> np.ndarray:
+               lookahead: float = LOOKAHEAD) -> np.ndarray:
     """(N, steps, S, S) bool, in the *current* view: for each twist of ``twists`` (N, 2) held
     from now, the floor the disc sweeps in period k + 1 (arc length k v dt .. (k + 1) v dt +
-    ``lookahead``, metres, one for all rows or (N,) one per row), k = 0 .. steps - 1, outside the
-    disc it covers now. Row k = 0 is :func:`swept_masks`; the others are the footprints the views
-    after k periods would be asked about, placed where the current view sees that floor. Twists
-    are rounded to 1 mm/s and 1 mrad/s, lookaheads to 1 mm."""
+    ``lookahead``), k = 0 .. steps - 1, outside the disc it covers now. Row k = 0 is
+    :func:`swept_masks`; the others are the footprints the views after k periods would be asked
+    about, placed where the current view sees that floor. Twists are rounded to 1 mm/s and
+    1 mrad/s."""
     rounded = np.round(np.asarray(twists, np.float64).reshape(-1, 2), 3)
-    ahead = np.round(np.broadcast_to(np.asarray(lookahead, np.float64), len(rounded)), 3)
-    return np.stack([np.stack([_swept_mask(float(v), float(w), dt, k, size, fov_deg, float(a))
-                               for k in range(steps)]) for (v, w), a in zip(rounded, ahead,
-                                                                           strict=True)])
+    return np.stack([np.stack([_swept_mask(float(v), float(w), dt, k, size, fov_deg, lookahead)
+                               for k in range(steps)]) for v, w in rounded])
 
 
 @functools.lru_cache(maxsize=2048)
