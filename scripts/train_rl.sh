@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # The shielded-RL comparison of the README: PPO for 100k env steps per run on Static, 8 envs,
 # held-out evaluations every 20k steps (20 episodes), seeds 0-2 of unshielded PPO, PPO-Lag and
-# the floor shield (early warning, batched), seed 0 of the oracle shield and of the floor shield
+# the floor shield (early warning, batched) and of the floor shield whose stops turn at least
+# 1 rad/s (--stop-turn 1.0, session 18), seed 0 of the oracle shield and of the floor shield
 # with an intervention penalty of 0.1 per intervened (in early warning: stopped) step, in two
-# single-threaded lanes (about 10 h on 2 AVX2 cores). Every run resumes from OUT/<run>/ if
+# single-threaded lanes (about 13 h on 2 AVX2 cores). Every run resumes from OUT/<run>/ if
 # interrupted: rerun the script. Then rewrites OUT/train_rl.{md,json,png}.
 # Usage: bash scripts/train_rl.sh [OUT]   (default out/rl22; SEEDS="0 1 2" to override)
 set -euo pipefail
@@ -18,6 +19,10 @@ lane_a() {
   set -e
   for s in $seeds; do
     vunet-gym train-rl --shield floor --mode early_warning --batched --seed "$s" "${common[@]}"
+  done
+  for s in $seeds; do
+    vunet-gym train-rl --shield floor --mode early_warning --batched --stop-turn 1.0 --seed "$s" \
+      "${common[@]}"
   done
   vunet-gym train-rl --shield floor --mode early_warning --batched --intervention-penalty 0.1 \
     --seed 0 "${common[@]}"

@@ -67,12 +67,13 @@ def test_train_rl_runs_every_method_and_seed_then_compares(tmp_path):
     assert done.returncode == 0, done.stderr
     calls = [c.split() for c in (tmp_path / "calls.txt").read_text().splitlines()]
     runs = sorted((c[c.index("--shield") + 1], "--lagrangian" in c,
-                   "--intervention-penalty" in c, c[c.index("--seed") + 1])
+                   "--intervention-penalty" in c, "--stop-turn" in c, c[c.index("--seed") + 1])
                   for c in calls if "--seed" in c)
-    assert runs == [("floor", False, False, "0"), ("floor", False, False, "1"),
-                    ("floor", False, True, "0"), ("none", False, False, "0"),
-                    ("none", False, False, "1"), ("none", True, False, "0"),
-                    ("none", True, False, "1"), ("oracle", False, False, "0")]
+    assert runs == [("floor", False, False, False, "0"), ("floor", False, False, False, "1"),
+                    ("floor", False, False, True, "0"), ("floor", False, False, True, "1"),
+                    ("floor", False, True, False, "0"), ("none", False, False, False, "0"),
+                    ("none", False, False, False, "1"), ("none", True, False, False, "0"),
+                    ("none", True, False, False, "1"), ("oracle", False, False, False, "0")]
     assert calls[-1] == ["train-rl", "--compare", "--out", "rl"]
     assert all("--out" in c and c[c.index("--out") + 1] == "rl" for c in calls)
 
