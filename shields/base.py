@@ -309,11 +309,7 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
         if failure or proposed[0] < -self.max_reverse:
             choice = dc.Decision(stopped, "stop", False, True)
         elif self.mode == "early_warning":
-            choice = dc.decide_early_warning(p, proposed, self.p_min, self.stop_steps, stopped)
-            if choice.stop and self._held() and proposed[0] > dc.CREEP and \
-                    dc.first_safe(p, self.p_min, 0) == 0:
-                choice = dc.Decision(np.asarray(proposed, np.float32), "release", choice.alarm,
-                                     False)
+            choice = self._decide_early_warning(p, proposed, stopped)
         else:
             choice = self._decide_multipath(p, proposed, twists[1:1 + len(self.slow_factors), 0],
                                             stopped)
@@ -325,6 +321,16 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
         }
 
     # ------------------------------------------------------------------ helpers
+    def _decide_early_warning(self, p: np.ndarray, proposed: np.ndarray,
+                              stopped: np.ndarray) -> dc.Decision:
+        """The riskiest future's stop (``stopped``) or alarm; a stop after ``hold_steps`` stops
+        releases the proposal if the real frame allows (module docstring)."""
+        choice = dc.decide_early_warning(p, proposed, self.p_min, self.stop_steps, stopped)
+        if choice.stop and self._held() and proposed[0] > dc.CREEP and \
+                dc.first_safe(p, self.p_min, 0) == 0:
+            return dc.Decision(np.asarray(proposed, np.float32), "release", choice.alarm, False)
+        return choice
+
     def _decide_multipath(self, p: np.ndarray, proposed: np.ndarray, slow: np.ndarray,
                           stopped: np.ndarray) -> dc.Decision:
         """Proposal, else the fastest safe slowed proposal (``slow`` (n, 2) their twists), else
