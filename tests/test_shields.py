@@ -298,6 +298,7 @@ def test_a_stop_is_not_a_fixed_point_on_a_clear_real_frame():
     blocked = shielded(lambda v, w, s: 0.1, now=0.1, slow_factors=(0.5, 0.25), hold_steps=3)
     assert all(step(blocked, [0.3, 0.0])["source"] == "stop" for _ in range(6))
     shield.close()
+    blocked.close()
 
 
 def test_early_warning_releases_a_held_proposal_while_the_real_frame_is_clear():
