@@ -326,8 +326,7 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
         """The riskiest future's stop (``stopped``) or alarm; a stop after ``hold_steps`` stops
         releases the proposal if the real frame allows (module docstring)."""
         choice = dc.decide_early_warning(p, proposed, self.p_min, self.stop_steps, stopped)
-        if choice.stop and self._held() and proposed[0] > dc.CREEP and \
-                dc.first_safe(p, self.p_min, 0) == 0:
+        if self._moves_on(choice, proposed, p):
             return dc.Decision(np.asarray(proposed, np.float32), "release", choice.alarm, False)
         return choice
 
@@ -346,14 +345,16 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
         i = dc.first_safe(p_slow, self.p_min, self.stop_steps)
         if i is not None:
             return dc.Decision(slow[i].astype(np.float32), self.slow_names[i], choice.alarm, False)
-        if choice.stop and self._held() and proposed[0] > dc.CREEP and \
-                dc.first_safe(p_slow[-1:], self.p_min, 0) == 0:
+        if self._moves_on(choice, proposed, p_slow[-1:]):
             return dc.Decision(slow[-1].astype(np.float32), "creep", choice.alarm, False)
         return choice
 
-    def _held(self) -> bool:
-        """The robot has been held ``hold_steps`` stops in a row (releases included)."""
-        return self.hold_steps is not None and self._stops >= self.hold_steps
+    def _moves_on(self, choice: dc.Decision, proposed: np.ndarray, row: np.ndarray) -> bool:
+        """The no-fixed-point rule (module docstring): ``choice`` stops a proposal that drives
+        forward, the robot has been held ``hold_steps`` stops in a row (releases included), and
+        the real frame finds ``row`` (1, H + 1), what would move on instead, safe: p(t)."""
+        return (choice.stop and self.hold_steps is not None and self._stops >= self.hold_steps
+                and proposed[0] > dc.CREEP and dc.first_safe(row, self.p_min, 0) == 0)
 
     def candidates(self, proposed: np.ndarray) -> tuple[tuple[str, ...], np.ndarray]:
         """Names and twist sequences (rows, H, 2) scored for the ``proposed`` action (2,)."""
