@@ -1,8 +1,9 @@
 """Traversable probabilities of candidate paths from dense floor maps: the default scoring of
 :class:`~vunet_gym.shields.vunet_shield.VUNetShield`'s predicted views.
 
-For row r (a twist sequence) and column k = 1 .. H: FloorNet's map of VUNet's predicted frame
-after k periods of the row's twists is scored on the floor the robot's disc sweeps during the
+For row r (a twist sequence) and column k = 1 .. H: the floor map of the view after k periods
+of the row's twists (FloorNet's map of VUNet's predicted frame, or the real frames' maps moved
+along VUNet's grids) is scored on the floor the robot's disc sweeps during the
 next period from that view's pose, along the row's next twist (the last one for k = H):
 :func:`vunet_gym.models.footprint.swept_masks` and
 :func:`~vunet_gym.models.footprint.footprint_scores`. Each view is asked only about the floor
@@ -37,10 +38,19 @@ def floor_probabilities(floornet: FloorEstimator, predicted: np.ndarray,
                         twists: np.ndarray) -> np.ndarray:
     """(R, H) float32 traversable probabilities p(t + 1) .. p(t + H) (module docstring) of
     VUNet's predictions (R, H, S, S, 3) uint8 along ``twists`` (R, H, 2)."""
-    rows, horizon = twists.shape[:2]
     frames = predicted.reshape(-1, *predicted.shape[2:])
     maps = np.asarray(floornet.floor(frames), np.float32)
     if maps.shape != frames.shape[:3]:
         raise ValueError(f"FloorNet returned shape {maps.shape}, expected {frames.shape[:3]}")
+    return map_probabilities(maps.reshape(*twists.shape[:2], *maps.shape[1:]), twists)
+
+
+def map_probabilities(maps: np.ndarray, twists: np.ndarray) -> np.ndarray:
+    """(R, H) float32 traversable probabilities p(t + 1) .. p(t + H) (module docstring) of the
+    floor ``maps`` (R, H, S, S) of the views after each period of ``twists`` (R, H, 2)."""
+    if maps.shape[:2] != twists.shape[:2] or maps.ndim != 4:
+        raise ValueError(f"maps of shape {maps.shape} for twists {twists.shape}: expected "
+                         f"({twists.shape[0]}, {twists.shape[1]}, S, S)")
     masks = swept_masks(next_twists(twists).reshape(-1, 2))  # (R * H, S, S)
-    return footprint_scores(maps[:, None], masks).reshape(rows, horizon)
+    flat = np.asarray(maps, np.float32).reshape(-1, 1, *maps.shape[2:])
+    return footprint_scores(flat, masks).reshape(twists.shape[:2])

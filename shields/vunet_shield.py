@@ -21,9 +21,12 @@ import numpy as np
 
 from vunet_gym.models.footprint import footprint_scores, swept_masks
 from vunet_gym.shields.base import Entry, PredictionError, Shield
-from vunet_gym.shields.floor_scores import FloorEstimator, floor_probabilities
+from vunet_gym.shields.floor_scores import FloorEstimator, floor_probabilities, map_probabilities
 
 ESTIMATORS = ("floornet", "gonet")
+MAPS = ("grid", "frames")
+"""How FloorNet reaches the future views: "grid" (the real frames' maps moved along VUNet's
+grids, one FloorNet pass per real frame) or "frames" (FloorNet on VUNet's predicted frames)."""
 
 
 def _one_torch_thread() -> None:
@@ -79,10 +82,13 @@ def _pretrained(name: str, weights: str | None = None) -> Any:
 class VUNetShield(Shield):
     """Predict the views along each candidate path with VUNet and score them.
 
-    ``estimator="floornet"`` (the default): FloorNet's drivable-floor map of the current frame
-    and of each predicted frame, scored on the floor the robot sweeps next along the row
+    ``estimator="floornet"`` (the default): FloorNet's drivable-floor maps of the future views,
+    scored on the floor the robot sweeps next along the row
     (:mod:`vunet_gym.shields.floor_scores`): p(t) differs by row, and what lies beside a path
-    does not count. ``estimator="gonet"`` (the paper's):
+    does not count. With ``maps="grid"`` (the default) FloorNet segments the real frames t-1
+    and t only and VUNet moves their maps as it moves the frames (``VUNet.move_maps``: the
+    better of the two ways on the test buildings' future floor labels, README); ``maps="frames"``
+    runs FloorNet on each predicted frame. ``estimator="gonet"`` (the paper's):
     p(t) is GONet on the current frame, p(t + k) GONet on the k-th predicted frame. With GONet-t
     (``gonet.temporal``) the LSTM runs over the real frames of the episode and each path's
     predictions continue from the state after the current one. All rows
@@ -104,6 +110,7 @@ class VUNetShield(Shield):
             ``FloorNet.from_pretrained()`` (estimator "floornet").
         gonet: a :class:`TraversabilityEstimator`; None loads ``GONet.from_pretrained()``
             (estimator "gonet").
+        maps: estimator "floornet": "grid" or "frames" (see above, ``MAPS``).
     """
 
     lazy_paths = True
@@ -111,10 +118,11 @@ class VUNetShield(Shield):
     def __init__(self, env: gym.Env, mode: str = "multipath",
                  vunet: FuturePredictor | None = None, gonet: TraversabilityEstimator | None = None,
                  floornet: FloorEstimator | None = None, estimator: str | None = None,
-                 **shield_kwargs: Any) -> None:
+                 maps: str = "grid", **shield_kwargs: Any) -> None:
         gym.utils.RecordConstructorArgs.__init__(self, mode=mode, vunet=vunet, gonet=gonet,
                                                  floornet=floornet, estimator=estimator,
-                                                 **shield_kwargs, _disable_deepcopy=True)
+                                                 maps=maps, **shield_kwargs,
+                                                 _disable_deepcopy=True)
         super().__init__(env, mode, **shield_kwargs)
         estimator = estimator or ("gonet" if gonet is not None else "floornet")
         if estimator not in ESTIMATORS:
@@ -122,7 +130,9 @@ class VUNetShield(Shield):
         if (gonet, floornet)[estimator == "gonet"] is not None:
             raise ValueError(f"estimator {estimator!r} does not use the "
                              f"{'floornet' if estimator == 'gonet' else 'gonet'} given")
-        self.estimator = estimator
+        if maps not in MAPS:
+            raise ValueError(f"maps must be one of {MAPS}, got {maps!r}")
+        self.estimator, self.maps = estimator, maps
         self.vunet = _pretrained("VUNet") if vunet is None else vunet
         self.gonet = self.floornet = None
         if estimator == "gonet":
@@ -145,9 +155,10 @@ class VUNetShield(Shield):
         self._lstm_state: Any = None
         self._unfed: list[np.ndarray] = []
         self._lstm: tuple[np.ndarray, Any, float] | None = None
-        # GONet, FloorNet: (frame, its score: GONet's p or FloorNet's (S, S) map) of the real
-        # frame scored last, reused while the same frame is assessed again
-        self._real: tuple[np.ndarray, np.ndarray] | None = None
+        # GONet, FloorNet: (frame, its score: GONet's p or FloorNet's (S, S) map) of the last
+        # two real frames scored, reused while the same frame is assessed again (the current
+        # frame becomes the next one's t-1)
+        self._real: list[tuple[np.ndarray, np.ndarray]] = []
 
     def observation_needs(self) -> dict[str, Entry]:
         """``image``, ``prev_image`` uint8 (S, S, 3) with S = ``image_size``; ``twist`` (2,)."""
@@ -155,7 +166,7 @@ class VUNetShield(Shield):
         return {"image": frame, "prev_image": frame, "twist": Entry((2,), np.floating)}
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        self._lstm_state, self._unfed, self._lstm, self._real = None, [], None, None
+        self._lstm_state, self._unfed, self._lstm, self._real = None, [], None, []
         return super().reset(seed=seed, options=options)
 
     def apply(self, verdict: dict[str, Any]):
@@ -175,27 +186,42 @@ class VUNetShield(Shield):
         cur = obs["image"]
         if self.temporal:
             return np.full(len(twists), self._temporal_now(cur)[1])
-        if self._real is None or not np.array_equal(self._real[0], cur):
-            score = (self.floornet.floor(cur[None]) if self.floornet is not None
-                     else self.gonet.traversability(cur[None]))
-            self._real = (cur.copy(), np.asarray(score, np.float32)[0])
-        score = self._real[1]
+        score = self._real_score(cur)
         if self.floornet is None:
             return np.full(len(twists), score)
-        if score.shape != cur.shape[:2]:
-            raise PredictionError(f"FloorNet returned a map of shape {score.shape}, expected "
-                                  f"{cur.shape[:2]}")
         maps = np.broadcast_to(score, (len(twists), 1, *score.shape))
         return footprint_scores(maps, swept_masks(twists[:, 0]))[:, 0]
 
+    def _real_score(self, frame: np.ndarray) -> np.ndarray:
+        """GONet's p () or FloorNet's map (S, S) float32 of the real ``frame``, each frame
+        scored once (the last two are kept)."""
+        for seen, score in self._real:
+            if np.array_equal(seen, frame):
+                return score
+        score = np.asarray(self.floornet.floor(frame[None]) if self.floornet is not None
+                           else self.gonet.traversability(frame[None]), np.float32)[0]
+        if self.floornet is not None and score.shape != frame.shape[:2]:
+            raise PredictionError(f"FloorNet returned a map of shape {score.shape}, expected "
+                                  f"{frame.shape[:2]}")
+        self._real = [*self._real[-1:], (frame.copy(), score)]
+        return score
+
     def _probabilities(self, obs: dict[str, np.ndarray], twists: np.ndarray) -> np.ndarray:
         cur = obs["image"]
+        now = self._current_probabilities(obs, twists)[:, None]
+        if self.floornet is not None and self.maps == "grid":
+            moved = np.asarray(self.vunet.move_maps(
+                obs["prev_image"], cur, obs["twist"], twists.astype(np.float32),
+                self._real_score(obs["prev_image"]), self._real_score(cur)))
+            if moved.shape != (*twists.shape[:2], *cur.shape[:2]):
+                raise PredictionError(f"VUNet moved maps to shape {moved.shape}, expected "
+                                      f"{(*twists.shape[:2], *cur.shape[:2])}")
+            return np.concatenate([now, map_probabilities(moved, twists)], axis=1)
         predicted = np.asarray(self.vunet.predict(obs["prev_image"], cur, obs["twist"],
                                                   twists.astype(np.float32)))
         expected = (*twists.shape[:2], *cur.shape)
         if predicted.shape != expected:
             raise PredictionError(f"VUNet returned shape {predicted.shape}, expected {expected}")
-        now = self._current_probabilities(obs, twists)[:, None]
         if self.floornet is not None:
             try:
                 future = floor_probabilities(self.floornet, predicted, twists)

@@ -1,10 +1,12 @@
 """FloorNet (the dense drivable-floor estimator) and the footprint geometry: API contract, bad
 inputs, the swept footprint against the camera model, and the training recipe end to end."""
 
+import gymnasium as gym
 import numpy as np
 import pytest
 import torch
 
+import vunet_gym  # noqa: F401  (registers the ids)
 from vunet_gym import FloorNet
 from vunet_gym.envs.constants import CAMERA_HEIGHT, CONTROL_PERIOD, ROBOT_RADIUS
 from vunet_gym.envs.lens import project_fisheye
@@ -15,6 +17,8 @@ from vunet_gym.models.footprint import (
     swept_masks,
     warp_floor_map,
 )
+from vunet_gym.shields import VUNetShield
+from vunet_gym.shields.floor_scores import map_probabilities
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
@@ -66,6 +70,66 @@ def test_footprint_scores_ignore_what_lies_beside_the_path():
     r, c = pixel(0.25, 0.0)  # the same obstacle on the path
     floor[r - 3:r + 4, c - 3:c + 4] = 0.0
     assert footprint_scores(floor[None, None], masks[:1])[0, 0] == 0.0
+
+
+class MovingVUNet:
+    """VUNet's ``move_maps`` stand-in: the current map moved unchanged, but all floor gone from
+    the views of straight rows; ``predict`` must not be called."""
+
+    image_size = 128
+
+    def __init__(self) -> None:
+        self.moved: list[tuple[np.ndarray, np.ndarray]] = []
+
+    def predict(self, *args):
+        raise AssertionError("maps='grid' segments no predicted frame")
+
+    def move_maps(self, prev, cur, prev_twist, twists, prev_map, cur_map):
+        out = np.repeat(np.repeat(cur_map[None, None], twists.shape[0], 0), twists.shape[1], 1)
+        out[np.abs(twists[:, 0, 1]) < 1e-6] = 0.0
+        self.moved.append((cur_map, out))
+        return out
+
+
+class CountingFloorNet:
+    """A one-frame FloorNet stand-in: all floor; records the batch sizes it is called with."""
+
+    image_size = 128
+
+    def __init__(self) -> None:
+        self.batches: list[int] = []
+
+    def floor(self, images):
+        self.batches.append(len(images))
+        return np.ones(images.shape[:3], np.float32)
+
+
+def test_the_vunet_shield_moves_the_real_frames_maps_along_the_grids():
+    """The default ``maps="grid"``: FloorNet sees real frames only, one at a time, each once,
+    and the moved maps are scored on each row's footprint: the straight rows' lost floor makes
+    the straight proposal unsafe, and multi-path steers."""
+    vunet, floornet = MovingVUNet(), CountingFloorNet()
+    shield = VUNetShield(gym.make("vunet_gym/Static-v0", buildings=[3]), vunet=vunet,
+                         floornet=floornet, lazy_paths=False)
+    assert shield.maps == "grid"
+    shield.reset(seed=0)
+    verdict = shield.assess(np.array([0.5, 0.0], np.float32))
+    for _ in range(2):
+        verdict = shield.apply(verdict)[4]["shield"]
+        verdict = shield.assess(np.array([0.5, 0.0], np.float32))
+    assert set(floornet.batches) == {1} and len(floornet.batches) <= 3  # one per real frame
+    cur_map, moved = vunet.moved[-1]
+    assert cur_map.shape == (128, 128)
+    twists = np.repeat(verdict["twists"][:, None], shield.horizon, axis=1)
+    np.testing.assert_allclose(verdict["probabilities"][:, 1:],
+                               map_probabilities(moved, twists), atol=1e-6)
+    assert verdict["probabilities"][0, 1] == 0.0 and verdict["source"] in ("L", "R")
+    with pytest.raises(ValueError, match="maps must be one of"):
+        VUNetShield(gym.make("vunet_gym/Static-v0", buildings=[3]), vunet=vunet,
+                    floornet=floornet, maps="warp")
+    with pytest.raises(ValueError, match="maps of shape"):
+        map_probabilities(moved[:, :2], twists)
+    shield.close()
 
 
 def test_warping_the_floor_map_follows_the_robot():

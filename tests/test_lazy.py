@@ -25,16 +25,22 @@ def nets(one_torch_thread):
 
 
 class Remembering:
-    """A VUNet that remembers its last rollout, so that a second eager decision on one frame
-    (at another p_min) costs no rollout."""
+    """A VUNet that remembers its last rollout (frames or moved maps), so that a second eager
+    decision on one frame (at another p_min) costs no rollout."""
 
     def __init__(self, vunet: VUNet) -> None:
         self.vunet, self.image_size, self.last = vunet, vunet.image_size, None
 
-    def predict(self, prev, cur, prev_twist, twists):
-        key = b"".join(np.ascontiguousarray(a).tobytes() for a in (prev, cur, prev_twist, twists))
+    def predict(self, *args):
+        return self._remembered("predict", args)
+
+    def move_maps(self, *args):
+        return self._remembered("move_maps", args)
+
+    def _remembered(self, method: str, args: tuple) -> np.ndarray:
+        key = method.encode() + b"".join(np.ascontiguousarray(a).tobytes() for a in args)
         if self.last is None or self.last[0] != key:
-            self.last = key, self.vunet.predict(prev, cur, prev_twist, twists)
+            self.last = key, getattr(self.vunet, method)(*args)
         return self.last[1]
 
 
@@ -66,11 +72,12 @@ def assess_both(shield, action, i):
     return eager, shield.assess(action)
 
 
-@pytest.mark.parametrize("estimator", ["gonet", "floornet"])
-def test_lazy_decisions_equal_eager_on_real_frames(nets, estimator):
+@pytest.mark.parametrize("estimator, maps", [("gonet", "grid"), ("floornet", "grid"),
+                                             ("floornet", "frames")])
+def test_lazy_decisions_equal_eager_on_real_frames(nets, estimator, maps):
     env = gym.make("vunet_gym/Static-v0", buildings=[3])
     shield = VUNetShield(env, vunet=Remembering(nets["vunet"]), horizon=2, hold_steps=2,
-                         **{estimator: nets[estimator]})
+                         maps=maps, **{estimator: nets[estimator]})
     driver = make_driver("reckless", seed=0)
     shield.reset(seed=0)
     sources, rolled = [], {"eager": 0, "lazy": 0}

@@ -323,6 +323,28 @@ def test_maps_move_as_the_frames_move(vunet):
         vunet.rollout_with_maps(prev, cur, prev_twist, twists, prev[:, :1], cur[:1, :1])
 
 
+def test_move_maps_is_the_rollouts_maps_for_one_frame_pair(vunet):
+    """The numpy interface the shield calls: uint8 frames and (S, S) maps in, the maps of
+    ``rollout_with_maps`` out as (paths, steps, S, S); bad maps and float frames are refused."""
+    rng = np.random.default_rng(2)
+    prev, cur = (rng.integers(0, 256, (32, 32, 3), dtype=np.uint8) for _ in range(2))
+    maps = rng.random((2, 32, 32)).astype(np.float32)
+    twists = (rng.random((3, 4, 2)) - 0.5).astype(np.float32)
+    moved = vunet.move_maps(prev, cur, np.array([0.2, 0.1]), twists, maps[0], maps[1])
+    assert moved.shape == (3, 4, 32, 32) and moved.dtype == np.float32
+    _, reference = vunet.rollout_with_maps(
+        to_model(prev), to_model(cur), torch.tensor([[0.2, 0.1]]), torch.from_numpy(twists)[None],
+        torch.from_numpy(maps[:1])[None], torch.from_numpy(maps[1:])[None])
+    np.testing.assert_allclose(moved, reference[0, :, :, 0].numpy(), atol=1e-6)
+    for bad, match in (((maps[0, :16], maps[1]), "prev_map must be"),
+                       ((maps[0], np.full((32, 32), np.nan, np.float32)), "cur_map must be"),
+                       ((maps[0], maps[1] > 0.5), "cur_map must be")):
+        with pytest.raises(ValueError, match=match):
+            vunet.move_maps(prev, cur, np.zeros(2), twists, *bad)
+    with pytest.raises(ValueError, match="uint8 numpy"):
+        vunet.move_maps(to_model(prev)[0].numpy(), cur, np.zeros(2), twists, *maps)
+
+
 FLOAT_FRAME = np.zeros((3, 32, 32), np.float32)
 
 

@@ -312,6 +312,37 @@ class VUNet(_Pretrained[VUNetModel]):
             return images if c.numpy else torch.from_numpy(images)
         return out.numpy() if c.numpy else out
 
+    def move_maps(self, prev: np.ndarray, cur: np.ndarray, prev_twist: np.ndarray,
+                  twists: np.ndarray, prev_map: np.ndarray, cur_map: np.ndarray) -> np.ndarray:
+        """Move the maps of frames t-1 and t along each candidate path as VUNet moves the frames
+        (:meth:`rollout_with_maps`; the predicted frames themselves are dropped).
+
+        Args:
+            prev, cur, prev_twist, twists: as for :meth:`predict`, the frames uint8 (S, S, 3).
+            prev_map, cur_map: (S, S) float maps of frames t-1 and t (e.g. FloorNet's floor
+                probabilities).
+
+        Returns:
+            (paths, steps, S, S) float32 numpy: element [p, k] is the map moved to the view
+            after k + 1 steps of path p (a grid point outside the image reads 0).
+        """
+        size = self.image_size
+        p, c = _images(prev, "prev", size, batch=False), _images(cur, "cur", size, batch=False)
+        if not (p.uint8 and c.uint8 and p.numpy and c.numpy):
+            raise ValueError("move_maps takes uint8 numpy frames (S, S, 3)")
+        maps = []
+        for name, value in (("prev_map", prev_map), ("cur_map", cur_map)):
+            m = np.asarray(value)
+            if m.shape != (size, size) or not np.issubdtype(m.dtype, np.floating) \
+                    or not np.isfinite(m).all():
+                raise ValueError(f"{name} must be a finite float map ({size}, {size}); got "
+                                 f"{m.dtype} of shape {m.shape}")
+            maps.append(torch.from_numpy(np.ascontiguousarray(m, np.float32))[None, None])
+        pt = _twists(prev_twist, "prev_twist", "(2,)", 1)
+        tw = _twists(twists, "twists", "(paths, steps, 2)", 3)
+        _, moved = self.rollout_with_maps(p.tensor, c.tensor, pt[None], tw[None], *maps)
+        return moved[0, :, :, 0].cpu().numpy()
+
 
 class GONet(_Pretrained[GONetModel]):
     """Traversability probability of images (1 = traversable), the GONet of the paper.
