@@ -16,7 +16,8 @@ from vunet_gym.shields.vunet_shield import VUNetShield, vunet_gonet_shield, vune
 SHIELDS = {"floor": FloorShield, "vunet": VUNetShield, "vunet-gonet": vunet_gonet_shield,
            "vunet-t": vunet_t_shield, "depth": DepthShield, "oracle": OracleShield}
 """floor: one-shot future floor maps + footprint geometry; vunet: FloorNet's maps of the real
-frames moved along VUNet's grids + footprints; vunet-gonet: VUNet + GONet (the paper); vunet-t: VUNet + GONet-t."""
+frames moved along VUNet's grids + footprints; vunet-gonet: VUNet + GONet (the paper);
+vunet-t: VUNet + GONet-t."""
 
 
 CAMERA_FREE = ("none", "depth", "oracle")
