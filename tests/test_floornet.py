@@ -91,6 +91,13 @@ class MovingVUNet:
         return out
 
 
+class Predicting(MovingVUNet):
+    """VUNet's ``predict`` stand-in for ``maps="frames"``: black frames."""
+
+    def predict(self, prev, cur, prev_twist, twists):
+        return np.zeros((*twists.shape[:2], *cur.shape), np.uint8)
+
+
 class CountingFloorNet:
     """A one-frame FloorNet stand-in: all floor; records the batch sizes it is called with."""
 
@@ -107,7 +114,8 @@ class CountingFloorNet:
 def test_the_vunet_shield_moves_the_real_frames_maps_along_the_grids():
     """The default ``maps="grid"``: FloorNet sees real frames only, one at a time, each once,
     and the moved maps are scored on each row's footprint: the straight rows' lost floor makes
-    the straight proposal unsafe, and multi-path steers."""
+    the straight proposal unsafe, and multi-path steers. ``maps="frames"`` segments the
+    predicted frames instead."""
     vunet, floornet = MovingVUNet(), CountingFloorNet()
     shield = VUNetShield(gym.make("vunet_gym/Static-v0", buildings=[3]), vunet=vunet,
                          floornet=floornet, lazy_paths=False)
@@ -124,6 +132,13 @@ def test_the_vunet_shield_moves_the_real_frames_maps_along_the_grids():
     np.testing.assert_allclose(verdict["probabilities"][:, 1:],
                                map_probabilities(moved, twists), atol=1e-6)
     assert verdict["probabilities"][0, 1] == 0.0 and verdict["source"] in ("L", "R")
+    frames = VUNetShield(gym.make("vunet_gym/Static-v0", buildings=[3]), vunet=Predicting(),
+                         floornet=floornet, maps="frames", lazy_paths=False)
+    frames.reset(seed=0)
+    floornet.batches.clear()
+    rows = len(frames.assess(np.array([0.5, 0.0], np.float32))["rows"])
+    assert floornet.batches == [1, rows * frames.horizon]  # the real frame, then the predictions
+    frames.close()
     with pytest.raises(ValueError, match="maps must be one of"):
         VUNetShield(gym.make("vunet_gym/Static-v0", buildings=[3]), vunet=vunet,
                     floornet=floornet, maps="warp")

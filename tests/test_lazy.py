@@ -72,12 +72,11 @@ def assess_both(shield, action, i):
     return eager, shield.assess(action)
 
 
-@pytest.mark.parametrize("estimator, maps", [("gonet", "grid"), ("floornet", "grid"),
-                                             ("floornet", "frames")])
-def test_lazy_decisions_equal_eager_on_real_frames(nets, estimator, maps):
+@pytest.mark.parametrize("estimator", ["gonet", "floornet"])
+def test_lazy_decisions_equal_eager_on_real_frames(nets, estimator):
     env = gym.make("vunet_gym/Static-v0", buildings=[3])
     shield = VUNetShield(env, vunet=Remembering(nets["vunet"]), horizon=2, hold_steps=2,
-                         maps=maps, **{estimator: nets[estimator]})
+                         **{estimator: nets[estimator]})
     driver = make_driver("reckless", seed=0)
     shield.reset(seed=0)
     sources, rolled = [], {"eager": 0, "lazy": 0}
