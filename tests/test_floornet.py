@@ -158,6 +158,59 @@ def test_warping_the_floor_map_follows_the_robot():
     assert warped[pixel(0.5, 0.0)] > 0.5 and warped[pixel(1.0, 0.0)] < 0.5
 
 
+def test_a_floor_transplant_pastes_another_frames_floor_on_one_side_of_a_ground_line():
+    from vunet_gym.models.footprint import floor_points
+    from vunet_gym.training.floor_transplant import ERODE_PX, transplant_floor
+
+    points, down = floor_points(128)
+    ground = torch.from_numpy(points).float()
+    n = 6
+    images = torch.arange(n, dtype=torch.float32)[:, None, None, None].expand(n, 6, 128, 128)
+    floor = torch.from_numpy(down)[None].repeat(n, 1, 1)
+    floor[0, 70:90, 50:80] = False  # a box on frame 0's floor
+    gen = torch.Generator().manual_seed(0)
+    out = transplant_floor(images, floor, ground, gen, 1.0)
+    assert torch.equal(transplant_floor(images, floor, ground, gen, 0.0), images)
+    changed = out != images
+    assert changed.any()
+    assert torch.equal(changed[:, :3], changed[:, 3:])  # both frames, the same pixels
+    for i in range(n):
+        moved = changed[i, 0]
+        if not moved.any():
+            continue
+        assert len(out[i, 0][moved].unique()) == 1  # one donor
+        donor = int(out[i, 0][moved][0])
+        region = moved.nonzero()
+        assert (moved & ~(floor[i] & floor[donor])).sum() == 0  # floor in both frames only
+        rows, cols = region.T
+        near_box = (rows >= 70 - ERODE_PX) & (rows < 90 + ERODE_PX) & \
+            (cols >= 50 - ERODE_PX) & (cols < 80 + ERODE_PX)
+        assert not near_box.any() or 0 not in (i, donor)  # kept off the box's edge
+        # one side of a straight ground line: a linear classifier of the ground points within
+        # 3 m separates the moved pixels from the kept ones (the erosion's rims left out)
+        both = (floor[i] & floor[donor]).float()[None, None]
+        inner = (1 - torch.nn.functional.max_pool2d(1 - both, 2 * ERODE_PX + 1, 1,
+                                                    ERODE_PX))[0, 0] > 0.5
+        inner &= ground.norm(dim=-1) < 3.0
+        x = torch.cat([ground[inner], torch.ones(int(inner.sum()), 1)], 1)
+        y = moved[inner].float()
+        w = torch.zeros(3, requires_grad=True)
+        opt = torch.optim.LBFGS([w], max_iter=100)
+
+        def loss():
+            opt.zero_grad()
+            out = torch.nn.functional.binary_cross_entropy_with_logits(x @ w, y)
+            out.backward()
+            return out
+
+        opt.step(loss)
+        assert (((x @ w) > 0).float() == y).float().mean() > 0.99
+    with pytest.raises(ValueError, match="probability"):
+        transplant_floor(images, floor, ground, gen, 1.5)
+    with pytest.raises(ValueError, match="floor"):
+        transplant_floor(images, floor[:, :64], ground, gen, 0.5)
+
+
 @pytest.fixture(scope="module")
 def tiny_data(tmp_path_factory) -> str:
     from vunet_gym.datasets.generate import GenConfig, generate

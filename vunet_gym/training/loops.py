@@ -48,6 +48,7 @@ from vunet_gym.models.gonet import NZ, Discriminator, GONetModel
 from vunet_gym.models.snet import SNet
 from vunet_gym.models.warp import identity_grid
 from vunet_gym.training import distributed
+from vunet_gym.training.floor_transplant import transplant_floor
 
 Batch = dict[str, torch.Tensor]
 
@@ -470,10 +471,13 @@ class FloorNetTrainConfig(TrainConfig):
     two-frame future variant, :class:`~vunet_gym.datasets.readers.FutureFloor` items; horizontal
     flips mirror images and labels together (and negate the twist's omega). ``near_weight``:
     extra loss weight of the pixels whose floor lies within ``NEAR_RANGE`` of the robot, where
-    the footprints are (0: every lens pixel alike)."""
+    the footprints are (0: every lens pixel alike). ``transplant``: the share of frames whose floor
+    beyond a random ground line is another frame's floor
+    (:func:`~vunet_gym.training.floor_transplant.transplant_floor`)."""
 
     flip: bool = True
     near_weight: float = 0.0
+    transplant: float = 0.0
 
 
 NEAR_RANGE = 1.5  # metres: FloorNetTrainConfig.near_weight's region
@@ -508,6 +512,7 @@ def train_floornet(model: FloorNetModel, train: Dataset, val: Dataset,
     size = model.config["image_size"]
     lens = torch.from_numpy(fisheye_directions(size)[1]).to(config.device)
     points, down = floor_points(size)
+    ground = torch.from_numpy(points).float().to(config.device)
     near = torch.from_numpy(down & (np.hypot(points[..., 0], points[..., 1]) < NEAR_RANGE))
     weight = (1.0 + config.near_weight * near.float()).to(config.device)
     opt = torch.optim.Adam(model.parameters(), lr=config.lr)
@@ -525,6 +530,9 @@ def train_floornet(model: FloorNetModel, train: Dataset, val: Dataset,
                 sign = torch.where(mask, -1.0, 1.0)
                 batch["twist"] = batch["twist"] * torch.stack([torch.ones_like(sign), sign], 1)
         floor, valid = _floor_batch(batch, lens)
+        if config.transplant:
+            batch["image"] = transplant_floor(batch["image"], floor[:, 0] == 1, ground, gen,
+                                              config.transplant)
         with _autocast(config):
             logits = logits_of(batch)
         per_pixel = F.binary_cross_entropy_with_logits(logits.float(), floor, reduction="none")

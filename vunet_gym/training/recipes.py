@@ -21,6 +21,9 @@ replace them). DNet and GONet-t read the SNet and GONet they build on from the s
   executed commands from every ``FUTURE_STRIDE``-th frame of ``gs2`` and ``ped``, each with the
   simulator's true label of that future frame, so it learns to read VUNet's blur (the VUNet is
   the one in the weights folder, else the shipped one; the card records its digest).
+  Both FloorNets see ``FLOOR_TRANSPLANT`` of their frames with another frame's floor pasted
+  beyond a random ground line (:mod:`~vunet_gym.training.floor_transplant`): doorways between
+  rooms of unlike floors are rare in the data, and unfamiliar floor past an edge read as wall.
 - ``floornet-future``: the two-frame FloorNet (frames t-1, t and the measured twist between
   them) that maps the floor now and ``FUTURE_STEPS`` periods ahead in the current view, on every
   ``FUTURE_FLOOR_KINDS`` stride-th frame of all four sets, against the simulator's future
@@ -94,6 +97,7 @@ NAMES = (*SNET_FAMILY, *DNET_FAMILY, "gonet", "gonet-t", "floornet", "floornet-f
 FLOOR_KINDS = {"gs2": 1, "gs3": 4, "ped": 2}  # FloorNet's real frames: kind -> frame stride
 FUTURE_FLOOR_KINDS = {"gs2": 1, "gs3": 2, "gs3-moving": 1, "ped": 1}  # floornet-future's
 FUTURE_FLOOR_NEAR_WEIGHT = 3.0  # floornet-future: extra weight of the floor within 1.5 m
+FLOOR_TRANSPLANT = 0.5  # both FloorNets: share of frames given another floor past a ground line
 FUTURE_KINDS, FUTURE_STRIDE, FUTURE_STEPS = ("gs2", "ped"), 6, 4  # its VUNet-predicted frames
 LABELLED_STRIDE = 2
 GONET_T_WINDOW = 6  # frames t-5 .. t: what evaluate's 4-steps-ahead targets hold
@@ -253,7 +257,7 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
             + [_cached_futures(out_dir, vunet, vunet_file, data, s, progress)])
             for s in ("train", "val"))
         model = FloorNetModel(width, 128)
-        config = FloorNetTrainConfig(**common, identity=identity | {
+        config = FloorNetTrainConfig(**common, transplant=FLOOR_TRANSPLANT, identity=identity | {
             "kinds": kinds, "frames": len(train), "vunet": weights_digest(vunet_file)})
         results = {"floornet": train_floornet(model, train, val, config)}
         card = _card(name, data, kinds, results, config, len(train))
@@ -266,6 +270,7 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
                       for s in ("train", "val"))
         model = FloorNetModel(width, 128, frames=2, steps=FUTURE_STEPS + 1)
         config = FloorNetTrainConfig(**common, near_weight=FUTURE_FLOOR_NEAR_WEIGHT,
+                                     transplant=FLOOR_TRANSPLANT,
                                      identity=identity | {"kinds": kinds, "frames": len(train)})
         results = {"floornet": train_floornet(model, train, val, config)}
         card = _card(name, data, kinds, results, config, len(train))
