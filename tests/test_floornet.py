@@ -158,6 +158,24 @@ def test_warping_the_floor_map_follows_the_robot():
     assert warped[pixel(0.5, 0.0)] > 0.5 and warped[pixel(1.0, 0.0)] < 0.5
 
 
+def _linear_fit_accuracy(points: torch.Tensor, labels: torch.Tensor) -> float:
+    """Share of ``labels`` (n,) bool that a logistic-regression line through ``points`` (n, 2)
+    gets right (1.0 when a straight line separates them)."""
+    x = torch.cat([points, torch.ones(len(points), 1)], 1)
+    y = labels.float()
+    w = torch.zeros(3, requires_grad=True)
+    opt = torch.optim.LBFGS([w], max_iter=100)
+
+    def loss() -> torch.Tensor:
+        opt.zero_grad()
+        out = torch.nn.functional.binary_cross_entropy_with_logits(x @ w, y)
+        out.backward()
+        return out
+
+    opt.step(loss)
+    return float((((x @ w) > 0) == labels).float().mean())
+
+
 def test_a_floor_transplant_pastes_another_frames_floor_on_one_side_of_a_ground_line():
     from vunet_gym.models.footprint import floor_points
     from vunet_gym.training.floor_transplant import ERODE_PX, transplant_floor
@@ -165,24 +183,22 @@ def test_a_floor_transplant_pastes_another_frames_floor_on_one_side_of_a_ground_
     points, down = floor_points(128)
     ground = torch.from_numpy(points).float()
     n = 6
-    images = torch.arange(n, dtype=torch.float32)[:, None, None, None].expand(n, 6, 128, 128)
+    images = torch.arange(n, dtype=torch.float32)[:, None, None, None].expand(n, 3, 128, 128)
     floor = torch.from_numpy(down)[None].repeat(n, 1, 1)
     floor[0, 70:90, 50:80] = False  # a box on frame 0's floor
     gen = torch.Generator().manual_seed(0)
     out = transplant_floor(images, floor, ground, gen, 1.0)
     assert torch.equal(transplant_floor(images, floor, ground, gen, 0.0), images)
-    changed = out != images
+    changed = (out != images)[:, 0]
     assert changed.any()
-    assert torch.equal(changed[:, :3], changed[:, 3:])  # both frames, the same pixels
     for i in range(n):
-        moved = changed[i, 0]
+        moved = changed[i]
         if not moved.any():
             continue
         assert len(out[i, 0][moved].unique()) == 1  # one donor
         donor = int(out[i, 0][moved][0])
-        region = moved.nonzero()
         assert (moved & ~(floor[i] & floor[donor])).sum() == 0  # floor in both frames only
-        rows, cols = region.T
+        rows, cols = moved.nonzero().T
         near_box = (rows >= 70 - ERODE_PX) & (rows < 90 + ERODE_PX) & \
             (cols >= 50 - ERODE_PX) & (cols < 80 + ERODE_PX)
         assert not near_box.any() or 0 not in (i, donor)  # kept off the box's edge
@@ -192,23 +208,42 @@ def test_a_floor_transplant_pastes_another_frames_floor_on_one_side_of_a_ground_
         inner = (1 - torch.nn.functional.max_pool2d(1 - both, 2 * ERODE_PX + 1, 1,
                                                     ERODE_PX))[0, 0] > 0.5
         inner &= ground.norm(dim=-1) < 3.0
-        x = torch.cat([ground[inner], torch.ones(int(inner.sum()), 1)], 1)
-        y = moved[inner].float()
-        w = torch.zeros(3, requires_grad=True)
-        opt = torch.optim.LBFGS([w], max_iter=100)
-
-        def loss():
-            opt.zero_grad()
-            out = torch.nn.functional.binary_cross_entropy_with_logits(x @ w, y)
-            out.backward()
-            return out
-
-        opt.step(loss)
-        assert (((x @ w) > 0).float() == y).float().mean() > 0.99
+        assert _linear_fit_accuracy(ground[inner], moved[inner]) > 0.99
     with pytest.raises(ValueError, match="probability"):
         transplant_floor(images, floor, ground, gen, 1.5)
     with pytest.raises(ValueError, match="floor"):
         transplant_floor(images, floor[:, :64], ground, gen, 0.5)
+    with pytest.raises(ValueError, match="twist"):
+        transplant_floor(images.repeat(1, 2, 1, 1), floor, ground, gen, 0.5)
+
+
+def test_a_two_frame_transplant_moves_the_pasted_floor_with_the_robot():
+    from vunet_gym.models.footprint import floor_points
+    from vunet_gym.training.floor_transplant import transplant_floor
+
+    points, down = floor_points(128)
+    ground = torch.from_numpy(points).float()
+    n, v = 8, 0.5
+    # a ruler on the floor: each current frame's value is 100 * its index + the ground x (m)
+    # its pixel sees; the previous frames are -1
+    ruler = torch.where(torch.from_numpy(down), ground[..., 0], torch.zeros(()))
+    current = (100.0 * torch.arange(n)[:, None, None] + ruler)[:, None].expand(n, 3, 128, 128)
+    images = torch.cat([torch.full_like(current, -1.0), current], 1)
+    floor = torch.from_numpy(down)[None].repeat(n, 1, 1)
+    twist = torch.tensor([[v, 0.0]]).repeat(n, 1)
+    out = transplant_floor(images, floor, ground, torch.Generator().manual_seed(3), 1.0, twist)
+    previous = out[:, 0]
+    pasted = (previous != -1.0) & (ground.norm(dim=-1) < 2.0)
+    assert pasted.sum() > 1000
+    # the donor's floor point a previous-frame pixel shows is its own, moved by v * dt
+    offset = previous - 100.0 * torch.round(previous / 100.0)
+    expected = ground[..., 0] - v * CONTROL_PERIOD
+    assert (offset - expected)[pasted].abs().max() < 0.05
+    still = transplant_floor(images, floor, ground, torch.Generator().manual_seed(3), 1.0,
+                             torch.zeros(n, 2))
+    pasted = still[:, 0] != -1.0  # standing still: the same floor, at the same pixels
+    assert pasted.any() and not (pasted & ~floor).any()
+    torch.testing.assert_close(still[:, 0][pasted], still[:, 3][pasted], atol=1e-3, rtol=0)
 
 
 @pytest.fixture(scope="module")

@@ -3,37 +3,67 @@
 Buildings give every room its own floor material, so a robot at a doorway sees the next room's
 floor past the threshold; such frames are about 3 % of the generated data, and FloorNet learnt
 to read an unfamiliar floor beyond a straight edge as "not floor" (docs/experiments.md, sessions
-19-20). A transplant makes that case common: pick a random straight line on the ground ahead (robot
-frame) and, on one side of it, replace the pixels that are floor in both this frame and a donor frame by
-the donor's pixels. All frames share the camera model, so a floor pixel sees the same ground
-point (same distance, same texture scale) in every frame: the pasted floor is a real rendering of
-another material at the right place, and the label does not change (floor stays floor, the rest
-is untouched). A two-frame input takes both of the donor's frames under the mask of the current
-one, eroded by ``ERODE_PX`` so that the previous frame's floor edge, a period away, stays inside.
+19-20). A transplant makes that case common: pick a random straight line on the ground ahead
+(robot frame) and, on one side of it, replace the pixels that are floor in both this frame and a
+donor frame by the donor's pixels. All frames share the camera model, so a floor pixel sees the
+same ground point (same distance, same texture scale) in every frame: the pasted floor is a real
+rendering of another material at the right place, and the label does not change (floor stays
+floor, the rest is untouched); the region keeps ``ERODE_PX`` off any floor edge.
+
+A two-frame input (previous, current) must keep the floor's motion: the net tells floor from the
+rest partly by how it moves under the measured twist. So the previous frame's pasted pixels are
+the donor's *current* floor reprojected through this sample's own motion (the ground point each
+previous-frame pixel sees, moved into the current view), not the donor's previous frame.
 """
 
 from __future__ import annotations
 
 import math
 
+import numpy as np
 import torch
 import torch.nn.functional as F
+
+from vunet_gym.envs.constants import CAMERA_HEIGHT, CONTROL_PERIOD, LENS_FOV_DEG
+from vunet_gym.envs.lens import project_fisheye
+from vunet_gym.models.footprint import pose_after, to_frame
 
 LINE_RANGE = (0.15, 1.5)  # metres: the line's distance from the robot (the footprints' reach)
 ERODE_PX = 2  # pixels the pasted region keeps off any floor edge
 
 
+def previous_view_grid(ground: np.ndarray, twists: np.ndarray, dt: float = CONTROL_PERIOD,
+                       fov_deg: float = LENS_FOV_DEG, height: float = CAMERA_HEIGHT
+                       ) -> np.ndarray:
+    """(N, S, S, 2) ``grid_sample`` coordinates (align_corners=True) in the current view of the
+    floor point each previous-view pixel sees, the robot having driven ``twists`` (N, 2) [v m/s,
+    omega rad/s] for ``dt`` s in between; ``ground`` (S, S, 2): floor points (x forward, y left,
+    metres) of the pixels, zero where the ray misses the floor (those map outside, to 2)."""
+    size = ground.shape[0]
+    hits = np.hypot(ground[..., 0], ground[..., 1]) > 0
+    out = np.full((len(twists), size, size, 2), 2.0, np.float32)
+    for i, twist in enumerate(np.asarray(twists, np.float64)):
+        x, y = to_frame(ground, pose_after(twist, 1, dt))  # the current pose, seen from before
+        uv = project_fisheye(np.stack([x, y, np.full_like(x, -height)], -1), size, fov_deg)
+        out[i][hits] = (uv[hits] / (size - 1) * 2.0 - 1.0).astype(np.float32)
+    return out
+
+
 def transplant_floor(images: torch.Tensor, floor: torch.Tensor, ground: torch.Tensor,
-                     gen: torch.Generator, p: float) -> torch.Tensor:
-    """Frames ``images`` (N, C, S, S) (C = 3 per frame, the current frame last) whose floor on
-    one side of a random ground line comes, with probability ``p`` each, from another frame of
-    the batch (module docstring). ``floor`` (N, S, S) bool: the current frames' drivable floor;
-    ``ground`` (S, S, 2): each pixel's floor point (x forward, y left) in metres, zero where the
-    ray does not hit the floor. Lines: normal within 90 degrees of straight ahead, distance in
-    ``LINE_RANGE``, the far or the near side pasted alike."""
-    if images.ndim != 4 or floor.shape != (images.shape[0], *images.shape[-2:]):
-        raise ValueError(f"need images (N, C, S, S) and floor (N, S, S); got "
+                     gen: torch.Generator, p: float, twist: torch.Tensor | None = None
+                     ) -> torch.Tensor:
+    """Frames ``images`` (N, 3, S, S), or (N, 6, S, S) previous and current with the measured
+    ``twist`` (N, 2) between them, whose floor on one side of a random ground line comes, with
+    probability ``p`` each, from another frame of the batch (module docstring). ``floor`` (N, S,
+    S) bool: the current frames' drivable floor; ``ground`` (S, S, 2): each pixel's floor point
+    (x forward, y left) in metres, zero where the ray does not hit the floor. Lines: normal
+    within 90 degrees of straight ahead, distance in ``LINE_RANGE``, either side pasted."""
+    if images.ndim != 4 or images.shape[1] not in (3, 6) or \
+            floor.shape != (images.shape[0], *images.shape[-2:]):
+        raise ValueError(f"need images (N, 3 or 6, S, S) and floor (N, S, S); got "
                          f"{tuple(images.shape)}, {tuple(floor.shape)}")
+    if (images.shape[1] == 6) != (twist is not None):
+        raise ValueError("two frames (6 channels) need the twist between them, one frame none")
     if not 0.0 <= p <= 1.0:
         raise ValueError(f"transplant probability must be in [0, 1], got {p}")
     n = len(images)
@@ -51,4 +81,13 @@ def transplant_floor(images: torch.Tensor, floor: torch.Tensor, ground: torch.Te
     both = (floor & floor[donor]).float()[:, None]
     kept = 1.0 - F.max_pool2d(1.0 - both, 2 * ERODE_PX + 1, 1, ERODE_PX)  # eroded
     mask = (kept[:, 0] > 0.5) & side & chosen.to(floor.device)[:, None, None]
-    return torch.where(mask[:, None], images[donor.to(images.device)], images)
+    pasted = images[donor.to(images.device), -3:]
+    current = torch.where(mask[:, None], pasted, images[:, -3:])
+    if images.shape[1] == 3:
+        return current
+    grid = torch.from_numpy(previous_view_grid(ground.cpu().numpy(), twist.cpu().numpy()))
+    grid = grid.to(images.device)
+    seen = F.grid_sample(mask[:, None].float(), grid, mode="nearest", align_corners=True)
+    moved = F.grid_sample(pasted, grid, mode="bilinear", align_corners=True)
+    previous = torch.where(seen > 0.5, moved, images[:, :3])
+    return torch.cat([previous, current], 1)

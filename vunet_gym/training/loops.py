@@ -532,7 +532,7 @@ def train_floornet(model: FloorNetModel, train: Dataset, val: Dataset,
         floor, valid = _floor_batch(batch, lens)
         if config.transplant:
             batch["image"] = transplant_floor(batch["image"], floor[:, 0] == 1, ground, gen,
-                                              config.transplant)
+                                              config.transplant, batch.get("twist"))
         with _autocast(config):
             logits = logits_of(batch)
         per_pixel = F.binary_cross_entropy_with_logits(logits.float(), floor, reduction="none")
