@@ -264,6 +264,7 @@ def test_train_floornet_recipe_on_generated_data(tiny_data, tmp_path):
                        batch_size=8, max_steps_per_epoch=2, lr=1e-3, progress=False)
     assert card["weights"].endswith("runs/weights/floornet.safetensors")
     assert card["vunet"]["file"] == "vunet.safetensors"  # the shipped VUNet's predictions
+    assert card["hyper"]["transplant"] == 0.0  # the shipped weights' recipe
     assert 0.0 <= card["training"]["floornet"]["best_val"] <= 1.0
     p = FloorNet.from_pretrained(card["weights"]).floor(np.zeros((1, 128, 128, 3), np.uint8))
     assert p.shape == (1, 128, 128)
@@ -273,7 +274,9 @@ def test_train_future_floornet_recipe_on_generated_data(tiny_data, tmp_path):
     from vunet_gym.training.recipes import train_model
 
     card = train_model("floornet-future", tiny_data, runs=str(tmp_path / "runs"), width=4,
-                       epochs=1, batch_size=8, max_steps_per_epoch=2, lr=1e-3, progress=False)
+                       epochs=1, batch_size=8, max_steps_per_epoch=2, lr=1e-3, transplant=0.5,
+                       progress=False)
+    assert card["hyper"]["transplant"] == 0.5
     assert card["weights"].endswith("runs/weights/floornet-future.safetensors")
     assert card["data"]["kinds"] == ["gs2", "gs3", "gs3-moving", "ped"]
     assert 0.0 <= card["training"]["floornet"]["best_val"] <= 1.0

@@ -258,6 +258,8 @@ def test_train_model_gonet_on_generated_data(tmp_path):
     data = str(tmp_path / "data")
     with pytest.raises(ValueError, match="gan_epochs applies to gonet only"):
         train_model("gonet-t", data, gan_epochs=2)
+    with pytest.raises(ValueError, match="transplant applies to floornet"):
+        train_model("gonet", data, transplant=0.5)
     for kind in ("gs2", "gs3"):
         generate(GenConfig(kind, data, episodes=7, steps=12, buildings=7, seed=2),
                  progress=False, splits=("train", "val"))

@@ -78,7 +78,7 @@ def _train(args: argparse.Namespace) -> None:
                            width=args.width, epochs=args.epochs, gan_epochs=args.gan_epochs,
                            batch_size=args.batch_size, max_steps_per_epoch=args.max_steps,
                            lr=args.lr, bf16=False if args.fp32 else None, seed=args.seed,
-                           restart=args.restart)
+                           transplant=args.transplant, restart=args.restart)
         if not distributed.is_main():
             return
     for stage, r in card["training"].items():
@@ -233,6 +233,10 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--gan-epochs", type=int, default=None,
                        help="gonet: epochs of the GAN stage (default: --epochs; the inverse "
                        "generator takes --epochs, the classifier at most 20 x --epochs)")
+    train.add_argument("--transplant", type=float, default=0.0, metavar="P",
+                       help="floornet, floornet-future: the share of frames whose floor past a "
+                       "random ground line is another frame's (floor transplants; default: 0, "
+                       "as the shipped weights)")
     train.add_argument("--batch-size", type=int, default=80, help="examples per step "
                        "(default: 80, the paper's)")
     train.add_argument("--max-steps", type=int, default=None,

@@ -21,9 +21,9 @@ replace them). DNet and GONet-t read the SNet and GONet they build on from the s
   executed commands from every ``FUTURE_STRIDE``-th frame of ``gs2`` and ``ped``, each with the
   simulator's true label of that future frame, so it learns to read VUNet's blur (the VUNet is
   the one in the weights folder, else the shipped one; the card records its digest).
-  Both FloorNets see ``FLOOR_TRANSPLANT`` of their frames with another frame's floor pasted
-  beyond a random ground line (:mod:`~vunet_gym.training.floor_transplant`): doorways between
-  rooms of unlike floors are rare in the data, and unfamiliar floor past an edge read as wall.
+  ``transplant`` > 0 gives that share of both FloorNets' frames another frame's floor on one
+  side of a random ground line (:mod:`~vunet_gym.training.floor_transplant`): doorways between
+  rooms of unlike floors are rare in the data, and unfamiliar floor past an edge reads as wall.
 - ``floornet-future``: the two-frame FloorNet (frames t-1, t and the measured twist between
   them) that maps the floor now and ``FUTURE_STEPS`` periods ahead in the current view, on every
   ``FUTURE_FLOOR_KINDS`` stride-th frame of all four sets, against the simulator's future
@@ -97,7 +97,6 @@ NAMES = (*SNET_FAMILY, *DNET_FAMILY, "gonet", "gonet-t", "floornet", "floornet-f
 FLOOR_KINDS = {"gs2": 1, "gs3": 4, "ped": 2}  # FloorNet's real frames: kind -> frame stride
 FUTURE_FLOOR_KINDS = {"gs2": 1, "gs3": 2, "gs3-moving": 1, "ped": 1}  # floornet-future's
 FUTURE_FLOOR_NEAR_WEIGHT = 3.0  # floornet-future: extra weight of the floor within 1.5 m
-FLOOR_TRANSPLANT = 0.5  # both FloorNets: share of frames given another floor past a ground line
 FUTURE_KINDS, FUTURE_STRIDE, FUTURE_STEPS = ("gs2", "ped"), 6, 4  # its VUNet-predicted frames
 LABELLED_STRIDE = 2
 GONET_T_WINDOW = 6  # frames t-5 .. t: what evaluate's 4-steps-ahead targets hold
@@ -211,13 +210,14 @@ def _base_weights(name: str, weights_dir: Path, needed_by: str) -> Path:
 def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | None = None,
                 width: int | None = None, epochs: int = 10, gan_epochs: int | None = None,
                 batch_size: int = 80, max_steps_per_epoch: int | None = None, lr: float = 1e-4,
-                bf16: bool | None = None, seed: int = 0, progress: bool = True,
-                restart: bool = False) -> dict[str, Any]:
+                bf16: bool | None = None, seed: int = 0, transplant: float = 0.0,
+                progress: bool = True, restart: bool = False) -> dict[str, Any]:
     """Train ``name`` (see the module docstring), save its weights and card; returns the card.
     ``weights_dir`` None: ``RUNS/weights``; ``width`` None: ``GONET_WIDTH`` for gonet,
     ``DEFAULT_WIDTH`` for the others; ``gan_epochs`` (gonet): the GAN stage's epochs, None =
     ``epochs``; ``bf16`` None: bfloat16 autocast where the device runs it natively
-    (:func:`~vunet_gym.models.inference.bf16_supported`; emulated bfloat16 is slow).
+    (:func:`~vunet_gym.models.inference.bf16_supported`; emulated bfloat16 is slow);
+    ``transplant`` (the FloorNets): the share of frames given floor transplants (0: none).
     A rerun resumes from ``RUNS/NAME``'s checkpoints if its settings match (else ValueError
     naming them); ``restart`` starts afresh."""
     if name not in NAMES:
@@ -225,6 +225,8 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
     weights_dir = default_weights_dir(runs) if weights_dir is None else Path(weights_dir)
     if gan_epochs is not None and name != "gonet":
         raise ValueError(f"gan_epochs applies to gonet only (its GAN stage), not to {name!r}")
+    if transplant and name not in ("floornet", "floornet-future"):
+        raise ValueError(f"transplant applies to floornet and floornet-future, not to {name!r}")
     if width is None:
         width = {"gonet": GONET_WIDTH, "floornet": FLOORNET_WIDTH,
                  "floornet-future": FLOORNET_WIDTH}.get(name, DEFAULT_WIDTH)
@@ -257,7 +259,7 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
             + [_cached_futures(out_dir, vunet, vunet_file, data, s, progress)])
             for s in ("train", "val"))
         model = FloorNetModel(width, 128)
-        config = FloorNetTrainConfig(**common, transplant=FLOOR_TRANSPLANT, identity=identity | {
+        config = FloorNetTrainConfig(**common, transplant=transplant, identity=identity | {
             "kinds": kinds, "frames": len(train), "vunet": weights_digest(vunet_file)})
         results = {"floornet": train_floornet(model, train, val, config)}
         card = _card(name, data, kinds, results, config, len(train))
@@ -270,7 +272,7 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
                       for s in ("train", "val"))
         model = FloorNetModel(width, 128, frames=2, steps=FUTURE_STEPS + 1)
         config = FloorNetTrainConfig(**common, near_weight=FUTURE_FLOOR_NEAR_WEIGHT,
-                                     transplant=FLOOR_TRANSPLANT,
+                                     transplant=transplant,
                                      identity=identity | {"kinds": kinds, "frames": len(train)})
         results = {"floornet": train_floornet(model, train, val, config)}
         card = _card(name, data, kinds, results, config, len(train))
