@@ -472,7 +472,7 @@ class FloorNetTrainConfig(TrainConfig):
     flips mirror images and labels together (and negate the twist's omega). ``near_weight``:
     extra loss weight of the pixels whose floor lies within ``NEAR_RANGE`` of the robot, where
     the footprints are (0: every lens pixel alike). ``transplant``: the share of frames whose floor
-    beyond a random ground line is another frame's floor
+    on one side of a random ground line is another frame's floor
     (:func:`~vunet_gym.training.floor_transplant.transplant_floor`)."""
 
     flip: bool = True
