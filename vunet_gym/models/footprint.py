@@ -24,7 +24,8 @@ the centre of the robot's disc, looking along +x; the floor is the plane z = 0. 
   centre to ``LABEL_LOOKAHEAD`` beyond its front edge, straight ahead, from the robot or from a
   pose ahead), so a floor map can be scored on the same question GONet answers.
 - :func:`warp_floor_map`: the map seen from the poses a twist sequence reaches, by reprojecting
-  the floor (a static, flat world): the geometric counterpart of VUNet's SNet warp.
+  the floor (a static, flat world): the geometric counterpart of VUNet's SNet warp;
+  :func:`floor_pixels_from` gives its sampling coordinates.
 """
 
 from __future__ import annotations
@@ -182,22 +183,33 @@ def pose_after_twists(twists: np.ndarray, dt: float = CONTROL_PERIOD) -> np.ndar
     return pose
 
 
+def floor_pixels_from(poses: np.ndarray, size: int = IMAGE_SIZE, fov_deg: float = LENS_FOV_DEG,
+                      height: float = CAMERA_HEIGHT) -> tuple[np.ndarray, np.ndarray]:
+    """((K, S, S, 2) float32 pixel (u, v) in the current view of the floor point that each pixel
+    of the view from ``poses`` (K, 3) [x, y, yaw] (robot frame now) sees; (S, S) bool, True
+    where that pixel's ray hits the floor at all)."""
+    points, down = floor_points(size, fov_deg, height)
+    out = np.empty((len(poses), size, size, 2), np.float32)
+    for k, (x, y, yaw) in enumerate(np.asarray(poses, np.float64)):
+        c, s = np.cos(yaw), np.sin(yaw)
+        px = x + c * points[..., 0] - s * points[..., 1]
+        py = y + s * points[..., 0] + c * points[..., 1]
+        out[k] = project_fisheye(np.stack([px, py, np.full_like(px, -height)], axis=-1), size,
+                                 fov_deg)
+    return out, down
+
+
 def warp_floor_map(floor: np.ndarray, poses: np.ndarray, size: int = IMAGE_SIZE,
                    fov_deg: float = LENS_FOV_DEG, height: float = CAMERA_HEIGHT,
                    unseen: float = 0.0) -> np.ndarray:
     """The floor map (S, S) of the current view reprojected into the views from ``poses``
     (K, 3) [x, y, yaw] (robot frame now): (K, S, S) float32. Pixels whose floor point the
     current view does not see (behind the lens, or not a floor ray) get ``unseen``."""
-    points, down = floor_points(size, fov_deg, height)
+    uvs, down = floor_pixels_from(poses, size, fov_deg, height)
     c0 = (size - 1) / 2.0
     out = np.full((len(poses), size, size), unseen, np.float32)
     src = np.asarray(floor, np.float32)
-    for k, (x, y, yaw) in enumerate(np.asarray(poses, np.float64)):
-        c, s = np.cos(yaw), np.sin(yaw)
-        px = x + c * points[..., 0] - s * points[..., 1]
-        py = y + s * points[..., 0] + c * points[..., 1]
-        rays = np.stack([px, py, np.full_like(px, -height)], axis=-1)
-        uv = project_fisheye(rays, size, fov_deg).astype(np.float32)
+    for k, uv in enumerate(uvs):
         inside = down & (np.hypot(uv[..., 0] - c0, uv[..., 1] - c0) <= size / 2.0 - 0.5)
         warped = cv2.remap(src, uv[..., 0], uv[..., 1], cv2.INTER_LINEAR,
                            borderMode=cv2.BORDER_CONSTANT, borderValue=unseen)

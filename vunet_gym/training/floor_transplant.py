@@ -24,29 +24,20 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from vunet_gym.envs.constants import CAMERA_HEIGHT, CONTROL_PERIOD, LENS_FOV_DEG
-from vunet_gym.envs.lens import project_fisheye
-from vunet_gym.models.footprint import pose_after, to_frame
+from vunet_gym.models.footprint import floor_pixels_from, pose_after, relative_pose
 
 LINE_RANGE = (0.15, 1.5)  # metres: the line's distance from the robot (the footprints' reach)
 ERODE_PX = 2  # pixels the pasted region keeps off any floor edge
 
 
-def previous_view_grid(ground: np.ndarray, twists: np.ndarray, dt: float = CONTROL_PERIOD,
-                       fov_deg: float = LENS_FOV_DEG, height: float = CAMERA_HEIGHT
-                       ) -> np.ndarray:
+def previous_view_grid(twists: np.ndarray, size: int) -> np.ndarray:
     """(N, S, S, 2) ``grid_sample`` coordinates (align_corners=True) in the current view of the
     floor point each previous-view pixel sees, the robot having driven ``twists`` (N, 2) [v m/s,
-    omega rad/s] for ``dt`` s in between; ``ground`` (S, S, 2): floor points (x forward, y left,
-    metres) of the pixels, zero where the ray misses the floor (those map outside, to 2)."""
-    size = ground.shape[0]
-    hits = np.hypot(ground[..., 0], ground[..., 1]) > 0
-    out = np.full((len(twists), size, size, 2), 2.0, np.float32)
-    for i, twist in enumerate(np.asarray(twists, np.float64)):
-        x, y = to_frame(ground, pose_after(twist, 1, dt))  # the current pose, seen from before
-        uv = project_fisheye(np.stack([x, y, np.full_like(x, -height)], -1), size, fov_deg)
-        out[i][hits] = (uv[hits] / (size - 1) * 2.0 - 1.0).astype(np.float32)
-    return out
+    omega rad/s] for one control period in between; pixels whose ray misses the floor map
+    outside the image (to 2)."""
+    before = [relative_pose(pose_after(twist, 1), np.zeros(3)) for twist in twists]
+    uv, down = floor_pixels_from(np.array(before).reshape(-1, 3), size)
+    return np.where(down[..., None], uv / (size - 1) * 2.0 - 1.0, 2.0).astype(np.float32)
 
 
 def transplant_floor(images: torch.Tensor, floor: torch.Tensor, ground: torch.Tensor,
@@ -85,7 +76,7 @@ def transplant_floor(images: torch.Tensor, floor: torch.Tensor, ground: torch.Te
     current = torch.where(mask[:, None], pasted, images[:, -3:])
     if images.shape[1] == 3:
         return current
-    grid = torch.from_numpy(previous_view_grid(ground.cpu().numpy(), twist.cpu().numpy()))
+    grid = torch.from_numpy(previous_view_grid(twist.cpu().numpy(), images.shape[-1]))
     grid = grid.to(images.device)
     seen = F.grid_sample(mask[:, None].float(), grid, mode="nearest", align_corners=True)
     moved = F.grid_sample(pasted, grid, mode="bilinear", align_corners=True)
