@@ -10,6 +10,15 @@ k and k + 1 periods ahead (the period's start and end). So every row of every mo
 single net call, obstacles beside a path do not count, and the look-ahead is the distance the
 robot drives plus ``lookahead``, not a learned guess at the one-bit label's 0.6 m edge.
 
+Slowing keeps the reach (multi-path, ``keep_reach``): a slowed proposal is scored with its
+lookahead grown by the speed it sheds times one period, so its first period's footprint ends
+where the proposal's does. Slowing then never takes the robot closer to what the proposal would
+have met than the proposal itself may go: with each row's own reach the robot crept up to walls
+at 1/2 and 1/4 speed until, 0.1-0.25 m away, the maps read the floor as free and it sped up
+into them (15 of 20 traced collisions; docs/experiments.md, sessions 16 and 21). After
+``hold_steps`` stops in a row the slowed rows go back to their own reach, so the creep rule
+still ends a hold.
+
 The env must give ``image`` and ``prev_image`` uint8 (S, S, 3) (the fisheye view at the net's
 ``image_size``) and ``twist`` (2,) float, as for :class:`~vunet_gym.shields.VUNetShield`.
 """
@@ -21,6 +30,7 @@ from typing import Any, Protocol
 import gymnasium as gym
 import numpy as np
 
+from vunet_gym.envs.constants import CONTROL_PERIOD
 from vunet_gym.models.footprint import LOOKAHEAD, path_masks
 from vunet_gym.shields.base import Entry, PredictionError, Shield
 from vunet_gym.shields.vunet_shield import _pretrained
@@ -46,12 +56,14 @@ class FutureFloorEstimator(Protocol):
 
 
 def path_probabilities(maps: np.ndarray, twists: np.ndarray,
-                       lookahead: float = LOOKAHEAD) -> np.ndarray:
+                       lookahead: float | np.ndarray = LOOKAHEAD) -> np.ndarray:
     """(R, H + 1) float32 traversable probabilities of rows ``twists`` (R, 2) held for H
     periods, from future floor ``maps`` (K, S, S), K >= H + 1 (module docstring); ``H`` is
-    ``K - 1``."""
+    ``K - 1``; ``lookahead``: metres, one for every row or (R,) one per row."""
     horizon = len(maps) - 1
-    masks = path_masks(twists, horizon + 1, lookahead=lookahead)  # (R, H + 1, S, S)
+    reach = np.broadcast_to(np.asarray(lookahead, np.float64), (len(twists),))
+    masks = np.concatenate([path_masks(twists[r:r + 1], horizon + 1, lookahead=float(reach[r]))
+                            for r in range(len(twists))])  # (R, H + 1, S, S)
     ends = np.minimum(maps, np.concatenate([maps[1:], maps[-1:]]))  # period start and end
     out = np.ones(masks.shape[:2], np.float32)
     for r, k in zip(*np.nonzero(masks.any(axis=(2, 3))), strict=True):
@@ -68,14 +80,18 @@ class FloorShield(Shield):
             ``floornet-future`` weights.
         lookahead: metres of floor beyond each period's travel that must be free.
         p_min: the traversable-probability threshold (``FLOOR_P_MIN``).
+        keep_reach: multi-path: slowed proposals keep the proposal's reach (module docstring);
+            False scores each row on its own travel plus ``lookahead``.
     """
 
     def __init__(self, env: gym.Env, mode: str = "multipath",
                  floornet: FutureFloorEstimator | None = None, lookahead: float = LOOKAHEAD,
-                 p_min: float = FLOOR_P_MIN, **shield_kwargs: Any) -> None:
+                 p_min: float = FLOOR_P_MIN, keep_reach: bool = True,
+                 **shield_kwargs: Any) -> None:
         gym.utils.RecordConstructorArgs.__init__(self, mode=mode, floornet=floornet,
                                                  lookahead=lookahead, p_min=p_min,
-                                                 **shield_kwargs, _disable_deepcopy=True)
+                                                 keep_reach=keep_reach, **shield_kwargs,
+                                                 _disable_deepcopy=True)
         super().__init__(env, mode, p_min=p_min, **shield_kwargs)
         if not lookahead >= 0.0:
             raise ValueError(f"lookahead must be >= 0 m, got {lookahead}")
@@ -83,7 +99,8 @@ class FloorShield(Shield):
         if self.floornet.steps < self.horizon + 1:
             raise ValueError(f"horizon {self.horizon} needs a FloorNet of >= {self.horizon + 1} "
                              f"maps; this one gives {self.floornet.steps}")
-        self.lookahead = lookahead
+        self.lookahead, self.keep_reach = lookahead, keep_reach
+        self._proposed = np.zeros(2)
         self.image_size = self.floornet.image_size
         self.observation_hint = (f"Make the env with image_view='fisheye' and image_size="
                                  f"{self.image_size} (FloorNet's image_size).")
@@ -94,6 +111,24 @@ class FloorShield(Shield):
         frame = Entry((self.image_size, self.image_size, 3), np.uint8)
         return {"image": frame, "prev_image": frame, "twist": Entry((2,), np.floating)}
 
+    def candidates(self, proposed: np.ndarray) -> tuple[tuple[str, ...], np.ndarray]:
+        """The base class's rows; remembers ``proposed`` for the slowed rows' reach."""
+        self._proposed = np.asarray(proposed, np.float64)
+        return super().candidates(proposed)
+
+    def lookaheads(self, twists: np.ndarray) -> np.ndarray:
+        """(R,) metres beyond each period's travel for rows ``twists`` (R, 2) of the last
+        ``candidates`` call: ``lookahead``, grown by (1 - f) v dt for a row that is the proposal
+        slowed by f (``keep_reach``, multi-path, until a hold; module docstring)."""
+        out = np.full(len(twists), self.lookahead)
+        held = self.hold_steps is not None and self._stops >= self.hold_steps
+        if self.mode != "multipath" or not self.keep_reach or held:
+            return out
+        for f in self.slow_factors:
+            slowed = np.all(np.isclose(twists, f * self._proposed, rtol=0.0, atol=1e-6), axis=1)
+            out[slowed] += (1.0 - f) * max(self._proposed[0], 0.0) * CONTROL_PERIOD
+        return out
+
     def _probabilities(self, obs: dict[str, np.ndarray], twists: np.ndarray) -> np.ndarray:
         if not np.array_equal(twists, np.broadcast_to(twists[:, :1], twists.shape)):
             raise ValueError("FloorShield scores rows that hold one twist for the horizon")
@@ -101,4 +136,5 @@ class FloorShield(Shield):
         expected = (1, self.floornet.steps, self.image_size, self.image_size)
         if maps.shape != expected:
             raise PredictionError(f"FloorNet returned shape {maps.shape}, expected {expected}")
-        return path_probabilities(maps[0, :self.horizon + 1], twists[:, 0], self.lookahead)
+        return path_probabilities(maps[0, :self.horizon + 1], twists[:, 0],
+                                  self.lookaheads(twists[:, 0]))

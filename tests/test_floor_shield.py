@@ -104,10 +104,10 @@ def test_path_probabilities_count_only_the_floor_each_path_sweeps():
 
 
 def test_the_shield_slows_a_proposal_down_before_the_obstacle():
-    """An obstacle 0.40 m ahead: the proposal (0.5 m/s) and its half (0.25 m/s) reach it
+    """An obstacle 0.50 m ahead: the proposal (0.5 m/s) and its half (0.25 m/s) reach it
     within the stop window p(t), p(t + 1); a quarter of it (0.125 m/s) does not."""
     env = gym.make("vunet_gym/Static-v0", buildings=[3], max_episode_steps=5)
-    shield = FloorShield(env, floornet=StubFloorNet(maps_with_obstacle(0.40)))
+    shield = FloorShield(env, floornet=StubFloorNet(maps_with_obstacle(0.50)))
     shield.reset(seed=0)
     verdict = shield.assess(np.array([0.5, 0.0], np.float32))
     assert verdict["source"] == "slow 1/4" and verdict["alarm"]
@@ -120,4 +120,30 @@ def test_the_shield_slows_a_proposal_down_before_the_obstacle():
         FloorShield(env, floornet=StubFloorNet(maps_with_obstacle(2.0)), lookahead=-0.1)
     with pytest.raises(ValueError, match="maps"):
         FloorShield(env, floornet=StubFloorNet(maps_with_obstacle(2.0)), horizon=5)
+    env.close()
+
+
+def test_slowing_keeps_the_proposal_reach_until_a_hold():
+    """An obstacle 0.40 m ahead, inside the proposal's first-period footprint: slowed to 1/4,
+    the robot's own footprint would clear it for two periods, but a slowed row keeps the
+    proposal's reach, so the shield stops; after ``hold_steps`` stops in a row the slowed rows
+    get their own reach back and the robot moves on at 1/4 speed."""
+    env = gym.make("vunet_gym/Static-v0", buildings=[3], max_episode_steps=20)
+    maps = StubFloorNet(maps_with_obstacle(0.40))
+    own = FloorShield(env, floornet=maps, keep_reach=False)
+    own.reset(seed=0)
+    assert own.assess(np.array([0.5, 0.0], np.float32))["source"] == "slow 1/4"
+    shield = FloorShield(env, floornet=maps, hold_steps=3)
+    shield.reset(seed=0)
+    rows, twists = shield.candidates(np.array([0.5, 0.0]))
+    dt = 1.0 / 3.0
+    np.testing.assert_allclose(shield.lookaheads(twists[:, 0]),
+                               [0.1, 0.1 + 0.25 * dt, 0.1 + 0.375 * dt, 0.1, 0.1, 0.1, 0.1, 0.1])
+    sources = [shield.step(np.array([0.5, 0.0], np.float32))[4]["shield"]["source"]
+               for _ in range(4)]
+    assert sources == ["stop", "stop", "stop", "slow 1/4"]
+    warning = FloorShield(env, mode="early_warning", floornet=maps)
+    warning.reset(seed=0)
+    _, twists = warning.candidates(np.array([0.5, 0.0]))
+    np.testing.assert_allclose(warning.lookaheads(twists[:, 0]), [0.1])
     env.close()
