@@ -10,7 +10,7 @@ import torch
 import vunet_gym  # noqa: F401  (registers the ids)
 from vunet_gym import FloorNet
 from vunet_gym.datasets.readers import IGNORE, future_floor_targets
-from vunet_gym.envs.constants import CAMERA_HEIGHT
+from vunet_gym.envs.constants import CAMERA_HEIGHT, CONTROL_PERIOD
 from vunet_gym.envs.lens import project_fisheye
 from vunet_gym.models.floornet import FloorNetModel
 from vunet_gym.models.footprint import path_masks, swept_masks
@@ -135,8 +135,8 @@ def test_slowing_keeps_the_proposal_reach_until_a_hold():
     assert own.assess(np.array([0.5, 0.0], np.float32))["source"] == "slow 1/4"
     shield = FloorShield(env, floornet=maps, hold_steps=3)
     shield.reset(seed=0)
-    rows, twists = shield.candidates(np.array([0.5, 0.0]))
-    dt = 1.0 / 3.0
+    _, twists = shield.candidates(np.array([0.5, 0.0]))
+    dt = CONTROL_PERIOD
     np.testing.assert_allclose(shield.lookaheads(twists[:, 0]),
                                [0.1, 0.1 + 0.25 * dt, 0.1 + 0.375 * dt, 0.1, 0.1, 0.1, 0.1, 0.1])
     sources = [shield.step(np.array([0.5, 0.0], np.float32))[4]["shield"]["source"]
