@@ -61,9 +61,7 @@ def path_probabilities(maps: np.ndarray, twists: np.ndarray,
     periods, from future floor ``maps`` (K, S, S), K >= H + 1 (module docstring); ``H`` is
     ``K - 1``; ``lookahead``: metres, one for every row or (R,) one per row."""
     horizon = len(maps) - 1
-    reach = np.broadcast_to(np.asarray(lookahead, np.float64), (len(twists),))
-    masks = np.concatenate([path_masks(twists[r:r + 1], horizon + 1, lookahead=float(reach[r]))
-                            for r in range(len(twists))])  # (R, H + 1, S, S)
+    masks = path_masks(twists, horizon + 1, lookahead=lookahead)  # (R, H + 1, S, S)
     ends = np.minimum(maps, np.concatenate([maps[1:], maps[-1:]]))  # period start and end
     out = np.ones(masks.shape[:2], np.float32)
     for r, k in zip(*np.nonzero(masks.any(axis=(2, 3))), strict=True):

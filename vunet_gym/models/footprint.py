@@ -86,16 +86,18 @@ def swept_masks(twists: np.ndarray, dt: float = CONTROL_PERIOD, size: int = IMAG
 
 def path_masks(twists: np.ndarray, steps: int, dt: float = CONTROL_PERIOD,
                size: int = IMAGE_SIZE, fov_deg: float = LENS_FOV_DEG,
-               lookahead: float = LOOKAHEAD) -> np.ndarray:
+               lookahead: float | np.ndarray = LOOKAHEAD) -> np.ndarray:
     """(N, steps, S, S) bool, in the *current* view: for each twist of ``twists`` (N, 2) held
     from now, the floor the disc sweeps in period k + 1 (arc length k v dt .. (k + 1) v dt +
-    ``lookahead``), k = 0 .. steps - 1, outside the disc it covers now. Row k = 0 is
-    :func:`swept_masks`; the others are the footprints the views after k periods would be asked
-    about, placed where the current view sees that floor. Twists are rounded to 1 mm/s and
-    1 mrad/s."""
+    ``lookahead``, metres: one for every twist or (N,) one each), k = 0 .. steps - 1, outside
+    the disc it covers now. Row k = 0 is :func:`swept_masks`; the others are the footprints the
+    views after k periods would be asked about, placed where the current view sees that floor.
+    Twists are rounded to 1 mm/s and 1 mrad/s."""
     rounded = np.round(np.asarray(twists, np.float64).reshape(-1, 2), 3)
-    return np.stack([np.stack([_swept_mask(float(v), float(w), dt, k, size, fov_deg, lookahead)
-                               for k in range(steps)]) for v, w in rounded])
+    reach = np.broadcast_to(np.asarray(lookahead, np.float64), (len(rounded),))
+    return np.stack([np.stack([_swept_mask(float(v), float(w), dt, k, size, fov_deg, float(la))
+                               for k in range(steps)])
+                     for (v, w), la in zip(rounded, reach, strict=True)])
 
 
 @functools.lru_cache(maxsize=2048)
