@@ -19,6 +19,15 @@ into them (15 of 20 traced collisions; docs/experiments.md, sessions 16 and 21).
 ``hold_steps`` stops in a row the slowed rows go back to their own reach, so the creep rule
 still ends a hold.
 
+Steering keeps a margin (multi-path, ``steer_margin``): a path the shield would steer into (not
+the proposal, nor a path the driver proposes itself) is scored on a disc ``steer_margin`` wider.
+The collisions left were grazes: the contact points of traced reckless hits lay 5-18 mm inside
+the disc's swept edge, at a wall's corner or a doorframe, which a 128 px map blurred over by a
+pixel or two cannot resolve (docs/experiments.md, session 22). The driver's own rows keep the
+disc, so a careful driver is not stopped for passing close to a wall, and after ``hold_steps``
+stops in a row the paths lose the margin too, so a tight doorway the shield would only steer
+through does not become a hold.
+
 The env must give ``image`` and ``prev_image`` uint8 (S, S, 3) (the fisheye view at the net's
 ``image_size``) and ``twist`` (2,) float, as for :class:`~vunet_gym.shields.VUNetShield`.
 """
@@ -43,6 +52,10 @@ reckless drivers, 6 episodes per scenario; docs/experiments.md, session 14): avo
 A footprint's score is its lowest pixel, and FloorNet's errors are missed obstacles more than
 false ones, so the paper's 0.5 is too low here."""
 
+STEER_MARGIN = 0.05
+"""Metres added to the disc's radius on the paths the shield steers into (multi-path, until a
+hold; module docstring)."""
+
 
 class FutureFloorEstimator(Protocol):
     """What the shield needs of a two-frame ``vunet_gym.FloorNet``."""
@@ -56,12 +69,14 @@ class FutureFloorEstimator(Protocol):
 
 
 def path_probabilities(maps: np.ndarray, twists: np.ndarray,
-                       lookahead: float | np.ndarray = LOOKAHEAD) -> np.ndarray:
+                       lookahead: float | np.ndarray = LOOKAHEAD,
+                       margin: float | np.ndarray = 0.0) -> np.ndarray:
     """(R, H + 1) float32 traversable probabilities of rows ``twists`` (R, 2) held for H
     periods, from future floor ``maps`` (K, S, S), K >= H + 1 (module docstring); ``H`` is
-    ``K - 1``; ``lookahead``: metres, one for every row or (R,) one per row."""
+    ``K - 1``; ``lookahead`` and ``margin`` (added to the disc's radius): metres, one for every
+    row or (R,) one per row."""
     horizon = len(maps) - 1
-    masks = path_masks(twists, horizon + 1, lookahead=lookahead)  # (R, H + 1, S, S)
+    masks = path_masks(twists, horizon + 1, lookahead=lookahead, margin=margin)  # (R, H+1, S, S)
     ends = np.minimum(maps, np.concatenate([maps[1:], maps[-1:]]))  # period start and end
     out = np.ones(masks.shape[:2], np.float32)
     for r, k in zip(*np.nonzero(masks.any(axis=(2, 3))), strict=True):
@@ -80,15 +95,19 @@ class FloorShield(Shield):
         p_min: the traversable-probability threshold (``FLOOR_P_MIN``).
         keep_reach: multi-path: slowed proposals keep the proposal's reach (module docstring);
             False scores each row on its own travel plus ``lookahead``.
+        steer_margin: multi-path: metres added to the disc's radius on the paths the shield
+            steers into, until a hold (``STEER_MARGIN``; module docstring); 0 = the disc.
     """
 
     def __init__(self, env: gym.Env, mode: str = "multipath",
                  floornet: FutureFloorEstimator | None = None, lookahead: float = LOOKAHEAD,
                  p_min: float = FLOOR_P_MIN, keep_reach: bool = True,
+                 steer_margin: float = STEER_MARGIN,
                  **shield_kwargs: Any) -> None:
         gym.utils.RecordConstructorArgs.__init__(self, mode=mode, floornet=floornet,
                                                  lookahead=lookahead, p_min=p_min,
-                                                 keep_reach=keep_reach, **shield_kwargs,
+                                                 keep_reach=keep_reach,
+                                                 steer_margin=steer_margin, **shield_kwargs,
                                                  _disable_deepcopy=True)
         super().__init__(env, mode, p_min=p_min, **shield_kwargs)
         if not lookahead >= 0.0:
@@ -97,7 +116,9 @@ class FloorShield(Shield):
         if self.floornet.steps < self.horizon + 1:
             raise ValueError(f"horizon {self.horizon} needs a FloorNet of >= {self.horizon + 1} "
                              f"maps; this one gives {self.floornet.steps}")
-        self.lookahead, self.keep_reach = lookahead, keep_reach
+        if not steer_margin >= 0.0:
+            raise ValueError(f"steer_margin must be >= 0 m, got {steer_margin}")
+        self.lookahead, self.keep_reach, self.steer_margin = lookahead, keep_reach, steer_margin
         self._proposed = np.zeros(2)
         self.image_size = self.floornet.image_size
         self.observation_hint = (f"Make the env with image_view='fisheye' and image_size="
@@ -119,13 +140,26 @@ class FloorShield(Shield):
         ``candidates`` call: ``lookahead``, grown by (1 - f) v dt for a row that is the proposal
         slowed by f (``keep_reach``, multi-path, until a hold; module docstring)."""
         out = np.full(len(twists), self.lookahead)
-        held = self.hold_steps is not None and self._stops >= self.hold_steps
-        if self.mode != "multipath" or not self.keep_reach or held:
+        if self.mode != "multipath" or not self.keep_reach or self._held():
             return out
         for f in self.slow_factors:
             slowed = np.all(np.isclose(twists, f * self._proposed, rtol=0.0, atol=1e-6), axis=1)
             out[slowed] += (1.0 - f) * max(self._proposed[0], 0.0) * CONTROL_PERIOD
         return out
+
+    def margins(self, twists: np.ndarray) -> np.ndarray:
+        """(R,) metres added to the disc's radius for rows ``twists`` (R, 2) of the last
+        ``candidates`` call: ``steer_margin`` for a multi-path path that is not the proposal,
+        else 0."""
+        paths = np.isclose(twists[:, None], self.path_twists[None], rtol=0.0, atol=1e-6)
+        steer = paths.all(axis=2).any(axis=1)
+        steer &= ~np.all(np.isclose(twists, self._proposed, rtol=0.0, atol=1e-6), axis=1)
+        return np.where(steer & (self.mode == "multipath") & (not self._held()),
+                        self.steer_margin, 0.0)
+
+    def _held(self) -> bool:
+        """Whether the robot has been stopped ``hold_steps`` times in a row."""
+        return self.hold_steps is not None and self._stops >= self.hold_steps
 
     def _probabilities(self, obs: dict[str, np.ndarray], twists: np.ndarray) -> np.ndarray:
         if not np.array_equal(twists, np.broadcast_to(twists[:, :1], twists.shape)):
@@ -135,4 +169,4 @@ class FloorShield(Shield):
         if maps.shape != expected:
             raise PredictionError(f"FloorNet returned shape {maps.shape}, expected {expected}")
         return path_probabilities(maps[0, :self.horizon + 1], twists[:, 0],
-                                  self.lookaheads(twists[:, 0]))
+                                  self.lookaheads(twists[:, 0]), self.margins(twists[:, 0]))

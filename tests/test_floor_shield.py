@@ -147,3 +147,37 @@ def test_slowing_keeps_the_proposal_reach_until_a_hold():
     _, twists = warning.candidates(np.array([0.5, 0.0]))
     np.testing.assert_allclose(warning.lookaheads(twists[:, 0]), [0.1])
     env.close()
+
+
+def test_steered_paths_keep_a_margin_the_proposal_does_not():
+    """A marker 0.20 m left of the L path's arc (radius 1 m): outside the disc (0.176 m), so
+    the path is clear with no margin, inside it with 0.05 m. The shield widens only its own
+    paths, and only until a hold: the proposal, its slowed rows, a path the driver itself
+    proposes and early warning's row keep the disc."""
+    s = 0.1  # metres along the arc
+    x, y = np.sin(s) - 0.2 * np.sin(s), (1 - np.cos(s)) + 0.2 * np.cos(s)
+    maps = np.ones((5, 128, 128), np.float32)
+    maps[(slice(None), *pixel(x, y))] = 0.0
+    left = np.array([[0.5, 0.5]])
+    assert path_probabilities(maps, left, margin=0.0).min() == 1.0
+    assert path_probabilities(maps, left, margin=0.05)[0, 0] == 0.0
+    env = gym.make("vunet_gym/Static-v0", buildings=[3], max_episode_steps=5)
+    shield = FloorShield(env, floornet=StubFloorNet(maps), steer_margin=0.05)
+    _, twists = shield.candidates(np.array([0.5, 0.0]))  # C is the proposal
+    np.testing.assert_allclose(shield.margins(twists[:, 0]), [0, 0, 0, .05, .05, 0, .05, .05])
+    _, twists = shield.candidates(np.array([0.5, 0.5]))  # L is
+    np.testing.assert_allclose(shield.margins(twists[:, 0]), [0, 0, 0, .05, 0, .05, .05, .05])
+    warning = FloorShield(env, mode="early_warning", floornet=StubFloorNet(maps),
+                          steer_margin=0.05)
+    _, twists = warning.candidates(np.array([0.5, 0.0]))
+    np.testing.assert_allclose(warning.margins(twists[:, 0]), [0.0])
+    held = FloorShield(env, floornet=StubFloorNet(maps_with_obstacle(0.40)), steer_margin=0.05,
+                       hold_steps=3)
+    held.reset(seed=0)
+    for _ in range(3):  # every row reaches the obstacle 0.40 m ahead: stops
+        assert held.step(np.array([0.5, 0.0], np.float32))[4]["shield"]["source"] == "stop"
+    _, twists = held.candidates(np.array([0.5, 0.0]))  # after a hold, as the kept reach
+    np.testing.assert_allclose(held.margins(twists[:, 0]), 0.0)
+    with pytest.raises(ValueError, match="steer_margin"):
+        FloorShield(env, floornet=StubFloorNet(maps), steer_margin=-0.01)
+    env.close()

@@ -86,30 +86,35 @@ def swept_masks(twists: np.ndarray, dt: float = CONTROL_PERIOD, size: int = IMAG
 
 def path_masks(twists: np.ndarray, steps: int, dt: float = CONTROL_PERIOD,
                size: int = IMAGE_SIZE, fov_deg: float = LENS_FOV_DEG,
-               lookahead: float | np.ndarray = LOOKAHEAD) -> np.ndarray:
+               lookahead: float | np.ndarray = LOOKAHEAD,
+               margin: float | np.ndarray = FOOTPRINT_MARGIN) -> np.ndarray:
     """(N, steps, S, S) bool, in the *current* view: for each twist of ``twists`` (N, 2) held
-    from now, the floor the disc sweeps in period k + 1 (arc length k v dt .. (k + 1) v dt +
-    ``lookahead``, metres: one for every twist or (N,) one each), k = 0 .. steps - 1, outside
-    the disc it covers now. Row k = 0 is :func:`swept_masks`; the others are the footprints the
-    views after k periods would be asked about, placed where the current view sees that floor.
-    Twists are rounded to 1 mm/s and 1 mrad/s."""
+    from now, the floor the disc (radius ``ROBOT_RADIUS`` + ``margin``) sweeps in period k + 1
+    (arc length k v dt .. (k + 1) v dt + ``lookahead``), k = 0 .. steps - 1, outside the disc it
+    covers now; ``lookahead`` and ``margin``: metres, one for every twist or (N,) one each. Row
+    k = 0 is :func:`swept_masks`; the others are the footprints the views after k periods would
+    be asked about, placed where the current view sees that floor. Twists are rounded to 1 mm/s
+    and 1 mrad/s."""
     rounded = np.round(np.asarray(twists, np.float64).reshape(-1, 2), 3)
     reach = np.broadcast_to(np.asarray(lookahead, np.float64), (len(rounded),))
-    return np.stack([np.stack([_swept_mask(float(v), float(w), dt, k, size, fov_deg, float(la))
+    wide = np.broadcast_to(np.asarray(margin, np.float64), (len(rounded),))
+    return np.stack([np.stack([_swept_mask(float(v), float(w), dt, k, size, fov_deg, float(la),
+                                           float(m))
                                for k in range(steps)])
-                     for (v, w), la in zip(rounded, reach, strict=True)])
+                     for (v, w), la, m in zip(rounded, reach, wide, strict=True)])
 
 
 @functools.lru_cache(maxsize=2048)
 def _swept_mask(v: float, w: float, dt: float, start: int, size: int, fov_deg: float,
-                lookahead: float) -> np.ndarray:
-    """The floor swept from arc length ``start`` v dt to (``start`` + 1) v dt + lookahead."""
+                lookahead: float, margin: float) -> np.ndarray:
+    """The floor a disc of radius ``ROBOT_RADIUS`` + ``margin`` sweeps from arc length
+    ``start`` v dt to (``start`` + 1) v dt + lookahead."""
     points, down = floor_points(size, fov_deg)
     mask = np.zeros((size, size), bool)
     if v <= 1e-3:
         return mask
     p = points[down]  # (M, 2)
-    reach = ROBOT_RADIUS + FOOTPRINT_MARGIN
+    reach = ROBOT_RADIUS + margin
     first, last = start * v * dt, (start + 1) * v * dt + lookahead
     centres = arc_poses(np.array([v, w]),
                         np.linspace(first, last, int(np.ceil((last - first) / _ARC_STEP)) + 1))
