@@ -234,7 +234,8 @@ def floor_figure(shield, obs: dict, verdict: dict) -> np.ndarray:
     images = [obs["prev_image"], obs["image"]] + [tint(maps[k]) for k in range(steps)]
     labels = ["previous", "current"] + [f"floor t+{k}" for k in range(steps)]
     rows, twists = shield.candidates(verdict["proposed"])
-    footprints = path_masks(twists[:, 0], steps, lookahead=shield.lookaheads(twists[:, 0]))
+    footprints = path_masks(twists[:, 0], steps, lookahead=shield.lookaheads(twists[:, 0]),
+                            margin=shield.margins(twists[:, 0]))
     for r, (name, masks) in enumerate(zip(rows, footprints, strict=True)):
         edges = [m & ~cv2.erode(m.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
                  for m in masks]
