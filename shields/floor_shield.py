@@ -40,7 +40,7 @@ import gymnasium as gym
 import numpy as np
 
 from vunet_gym.envs.constants import CONTROL_PERIOD
-from vunet_gym.models.footprint import LOOKAHEAD, path_masks
+from vunet_gym.models.footprint import FOOTPRINT_MARGIN, LOOKAHEAD, path_masks
 from vunet_gym.shields.base import Entry, PredictionError, Shield
 from vunet_gym.shields.vunet_shield import _pretrained
 
@@ -70,7 +70,7 @@ class FutureFloorEstimator(Protocol):
 
 def path_probabilities(maps: np.ndarray, twists: np.ndarray,
                        lookahead: float | np.ndarray = LOOKAHEAD,
-                       margin: float | np.ndarray = 0.0) -> np.ndarray:
+                       margin: float | np.ndarray = FOOTPRINT_MARGIN) -> np.ndarray:
     """(R, H + 1) float32 traversable probabilities of rows ``twists`` (R, 2) held for H
     periods, from future floor ``maps`` (K, S, S), K >= H + 1 (module docstring); ``H`` is
     ``K - 1``; ``lookahead`` and ``margin`` (added to the disc's radius): metres, one for every
@@ -149,13 +149,13 @@ class FloorShield(Shield):
 
     def margins(self, twists: np.ndarray) -> np.ndarray:
         """(R,) metres added to the disc's radius for rows ``twists`` (R, 2) of the last
-        ``candidates`` call: ``steer_margin`` for a multi-path path that is not the proposal,
-        else 0."""
+        ``candidates`` call: ``FOOTPRINT_MARGIN``, grown by ``steer_margin`` for a multi-path
+        path that is not the proposal (until a hold; module docstring)."""
         paths = np.isclose(twists[:, None], self.path_twists[None], rtol=0.0, atol=1e-6)
         steer = paths.all(axis=2).any(axis=1)
         steer &= ~np.all(np.isclose(twists, self._proposed, rtol=0.0, atol=1e-6), axis=1)
-        return np.where(steer & (self.mode == "multipath") & (not self._held()),
-                        self.steer_margin, 0.0)
+        steer &= self.mode == "multipath" and not self._held()
+        return FOOTPRINT_MARGIN + np.where(steer, self.steer_margin, 0.0)
 
     def _held(self) -> bool:
         """Whether the robot has been stopped ``hold_steps`` times in a row."""
