@@ -84,6 +84,12 @@ def path_probabilities(maps: np.ndarray, twists: np.ndarray,
     return out
 
 
+def _matching(twists: np.ndarray, others: np.ndarray) -> np.ndarray:
+    """(R,) bool: row r of ``twists`` (R, 2) is one of ``others`` (K, 2), to 1e-6."""
+    close = np.isclose(twists[:, None], others[None], rtol=0.0, atol=1e-6)
+    return close.all(axis=2).any(axis=1)
+
+
 class FloorShield(Shield):
     """The shield of the module docstring.
 
@@ -143,19 +149,20 @@ class FloorShield(Shield):
         if self.mode != "multipath" or not self.keep_reach or self._held():
             return out
         for f in self.slow_factors:
-            slowed = np.all(np.isclose(twists, f * self._proposed, rtol=0.0, atol=1e-6), axis=1)
-            out[slowed] += (1.0 - f) * max(self._proposed[0], 0.0) * CONTROL_PERIOD
+            out[_matching(twists, f * self._proposed[None])] += (
+                (1.0 - f) * max(self._proposed[0], 0.0) * CONTROL_PERIOD)
         return out
 
     def margins(self, twists: np.ndarray) -> np.ndarray:
         """(R,) metres added to the disc's radius for rows ``twists`` (R, 2) of the last
         ``candidates`` call: ``FOOTPRINT_MARGIN``, grown by ``steer_margin`` for a multi-path
         path that is not the proposal (until a hold; module docstring)."""
-        paths = np.isclose(twists[:, None], self.path_twists[None], rtol=0.0, atol=1e-6)
-        steer = paths.all(axis=2).any(axis=1)
-        steer &= ~np.all(np.isclose(twists, self._proposed, rtol=0.0, atol=1e-6), axis=1)
-        steer &= self.mode == "multipath" and not self._held()
-        return FOOTPRINT_MARGIN + np.where(steer, self.steer_margin, 0.0)
+        out = np.full(len(twists), FOOTPRINT_MARGIN)
+        if self.mode != "multipath" or self._held():
+            return out
+        steer = _matching(twists, self.path_twists) & ~_matching(twists, self._proposed[None])
+        out[steer] += self.steer_margin
+        return out
 
     def _held(self) -> bool:
         """Whether the robot has been stopped ``hold_steps`` times in a row."""
