@@ -275,11 +275,33 @@ def test_train_future_floornet_recipe_on_generated_data(tiny_data, tmp_path):
 
     card = train_model("floornet-future", tiny_data, runs=str(tmp_path / "runs"), width=4,
                        epochs=1, batch_size=8, max_steps_per_epoch=2, lr=1e-3, transplant=0.5,
-                       progress=False)
+                       edge_weight=4.0, progress=False)
     assert card["hyper"]["transplant"] == 0.5
+    assert card["hyper"]["edge_weight"] == 4.0
     assert card["weights"].endswith("runs/weights/floornet-future.safetensors")
     assert card["data"]["kinds"] == ["gs2", "gs3", "gs3-moving", "ped"]
     assert 0.0 <= card["training"]["floornet"]["best_val"] <= 1.0
     net = FloorNet.from_pretrained(card["weights"])
     frame = np.zeros((128, 128, 3), np.uint8)
     assert net.future(frame, frame, np.zeros(2)).shape == (1, 5, 128, 128)
+
+
+def test_label_edges_mark_the_band_where_floor_meets_not_floor():
+    from vunet_gym.training.loops import label_edges
+
+    floor = torch.zeros(1, 1, 8, 8)
+    floor[..., 4:] = 1  # floor on the right half
+    valid = torch.ones(1, 1, 8, 8, dtype=torch.bool)
+    valid[..., 0, :] = False  # an unlabelled row: no edge there
+    edges = label_edges(floor, valid, px=1)[0, 0]
+    assert not edges[0].any()
+    assert edges[1:, 3:5].all() and edges.sum() == 14  # columns 3 and 4 of rows 1-7
+    uniform = label_edges(torch.ones(1, 1, 8, 8), valid, px=2)
+    assert not uniform.any()  # all floor: no edge
+
+
+def test_edge_weight_is_refused_for_nets_without_floor_labels(tmp_path):
+    from vunet_gym.training.recipes import train_model
+
+    with pytest.raises(ValueError, match="edge_weight applies to floornet"):
+        train_model("snet", str(tmp_path), runs=str(tmp_path / "runs"), edge_weight=2.0)

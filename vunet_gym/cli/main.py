@@ -78,7 +78,8 @@ def _train(args: argparse.Namespace) -> None:
                            width=args.width, epochs=args.epochs, gan_epochs=args.gan_epochs,
                            batch_size=args.batch_size, max_steps_per_epoch=args.max_steps,
                            lr=args.lr, bf16=False if args.fp32 else None, seed=args.seed,
-                           transplant=args.transplant, restart=args.restart)
+                           transplant=args.transplant, edge_weight=args.edge_weight,
+                           restart=args.restart)
         if not distributed.is_main():
             return
     for stage, r in card["training"].items():
@@ -237,6 +238,9 @@ def build_parser() -> argparse.ArgumentParser:
                        help="floornet, floornet-future: the share of frames whose floor past a "
                        "random ground line is another frame's (floor transplants; default: 0, "
                        "as the shipped weights)")
+    train.add_argument("--edge-weight", type=float, default=0.0, metavar="W",
+                       help="floornet, floornet-future: extra loss weight of the pixels within "
+                       "2 px of the label's floor edges within 1.5 m of the robot (default: 0)")
     train.add_argument("--batch-size", type=int, default=80, help="examples per step "
                        "(default: 80, the paper's)")
     train.add_argument("--max-steps", type=int, default=None,

@@ -471,16 +471,20 @@ class FloorNetTrainConfig(TrainConfig):
     two-frame future variant, :class:`~vunet_gym.datasets.readers.FutureFloor` items; horizontal
     flips mirror images and labels together (and negate the twist's omega). ``near_weight``:
     extra loss weight of the pixels whose floor lies within ``NEAR_RANGE`` of the robot, where
-    the footprints are (0: every lens pixel alike). ``transplant``: the share of frames whose floor
-    on one side of a random ground line is another frame's floor
+    the footprints are (0: every lens pixel alike). ``edge_weight``: extra loss weight of those
+    near pixels within ``EDGE_PX`` pixels of an edge of the label (floor beside not floor), where
+    a footprint's lowest pixel is decided. ``transplant``: the share of frames whose floor on one
+    side of a random ground line is another frame's floor
     (:func:`~vunet_gym.training.floor_transplant.transplant_floor`)."""
 
     flip: bool = True
     near_weight: float = 0.0
+    edge_weight: float = 0.0
     transplant: float = 0.0
 
 
 NEAR_RANGE = 1.5  # metres: FloorNetTrainConfig.near_weight's region
+EDGE_PX = 2  # pixels: FloorNetTrainConfig.edge_weight's band either side of a label edge
 
 
 def floor_iou(probabilities: torch.Tensor, floor: torch.Tensor, valid: torch.Tensor,
@@ -502,6 +506,15 @@ def _floor_batch(batch: Batch, lens: torch.Tensor) -> tuple[torch.Tensor, torch.
     return floor.float(), lens & (floor != IGNORE)
 
 
+def label_edges(floor: torch.Tensor, valid: torch.Tensor, px: int = EDGE_PX) -> torch.Tensor:
+    """(N, K, S, S) bool: valid pixels with both a floor and a not-floor valid pixel within
+    ``px`` pixels (a (2 px + 1)^2 window) of labels ``floor`` (N, K, S, S) in {0, 1}."""
+    def near(x: torch.Tensor) -> torch.Tensor:
+        return F.max_pool2d(x.flatten(0, 1)[:, None], 2 * px + 1, 1, px).view(x.shape) > 0
+    is_floor = (floor == 1) & valid
+    return valid & near(is_floor.float()) & near((valid & ~is_floor).float())
+
+
 def train_floornet(model: FloorNetModel, train: Dataset, val: Dataset,
                    config: FloorNetTrainConfig) -> TrainResult:
     """Train FloorNet with per-pixel binary cross-entropy over the labelled pixels of the lens
@@ -514,7 +527,8 @@ def train_floornet(model: FloorNetModel, train: Dataset, val: Dataset,
     points, down = floor_points(size)
     ground = torch.from_numpy(points).float().to(config.device)
     near = torch.from_numpy(down & (np.hypot(points[..., 0], points[..., 1]) < NEAR_RANGE))
-    weight = (1.0 + config.near_weight * near.float()).to(config.device)
+    near = near.float().to(config.device)
+    weight = 1.0 + config.near_weight * near
     opt = torch.optim.Adam(model.parameters(), lr=config.lr)
 
     def logits_of(batch: Batch) -> torch.Tensor:
@@ -537,6 +551,8 @@ def train_floornet(model: FloorNetModel, train: Dataset, val: Dataset,
             logits = logits_of(batch)
         per_pixel = F.binary_cross_entropy_with_logits(logits.float(), floor, reduction="none")
         w = weight * valid
+        if config.edge_weight:
+            w = w + config.edge_weight * near * label_edges(floor, valid)
         loss = (per_pixel * w).sum() / w.sum().clamp_min(1.0)
         opt.zero_grad()
         loss.backward()

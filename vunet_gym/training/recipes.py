@@ -211,13 +211,16 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
                 width: int | None = None, epochs: int = 10, gan_epochs: int | None = None,
                 batch_size: int = 80, max_steps_per_epoch: int | None = None, lr: float = 1e-4,
                 bf16: bool | None = None, seed: int = 0, transplant: float = 0.0,
-                progress: bool = True, restart: bool = False) -> dict[str, Any]:
+                edge_weight: float = 0.0, progress: bool = True,
+                restart: bool = False) -> dict[str, Any]:
     """Train ``name`` (see the module docstring), save its weights and card; returns the card.
     ``weights_dir`` None: ``RUNS/weights``; ``width`` None: ``GONET_WIDTH`` for gonet,
     ``DEFAULT_WIDTH`` for the others; ``gan_epochs`` (gonet): the GAN stage's epochs, None =
     ``epochs``; ``bf16`` None: bfloat16 autocast where the device runs it natively
     (:func:`~vunet_gym.models.inference.bf16_supported`; emulated bfloat16 is slow);
-    ``transplant`` (the FloorNets): the share of frames given floor transplants (0: none).
+    ``transplant`` (the FloorNets): the share of frames given floor transplants (0: none);
+    ``edge_weight`` (the FloorNets): the extra loss weight of the label's edges near the robot
+    (:class:`~vunet_gym.training.loops.FloorNetTrainConfig`; 0: none).
     A rerun resumes from ``RUNS/NAME``'s checkpoints if its settings match (else ValueError
     naming them); ``restart`` starts afresh."""
     if name not in NAMES:
@@ -225,8 +228,9 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
     weights_dir = default_weights_dir(runs) if weights_dir is None else Path(weights_dir)
     if gan_epochs is not None and name != "gonet":
         raise ValueError(f"gan_epochs applies to gonet only (its GAN stage), not to {name!r}")
-    if transplant and name not in ("floornet", "floornet-future"):
-        raise ValueError(f"transplant applies to floornet and floornet-future, not to {name!r}")
+    for option, value in (("transplant", transplant), ("edge_weight", edge_weight)):
+        if value and name not in ("floornet", "floornet-future"):
+            raise ValueError(f"{option} applies to floornet and floornet-future, not to {name!r}")
     if width is None:
         width = {"gonet": GONET_WIDTH, "floornet": FLOORNET_WIDTH,
                  "floornet-future": FLOORNET_WIDTH}.get(name, DEFAULT_WIDTH)
@@ -259,7 +263,8 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
             + [_cached_futures(out_dir, vunet, vunet_file, data, s, progress)])
             for s in ("train", "val"))
         model = FloorNetModel(width, 128)
-        config = FloorNetTrainConfig(**common, transplant=transplant, identity=identity | {
+        config = FloorNetTrainConfig(**common, transplant=transplant, edge_weight=edge_weight,
+                                     identity=identity | {
             "kinds": kinds, "frames": len(train), "vunet": weights_digest(vunet_file)})
         results = {"floornet": train_floornet(model, train, val, config)}
         card = _card(name, data, kinds, results, config, len(train))
@@ -272,7 +277,7 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
                       for s in ("train", "val"))
         model = FloorNetModel(width, 128, frames=2, steps=FUTURE_STEPS + 1)
         config = FloorNetTrainConfig(**common, near_weight=FUTURE_FLOOR_NEAR_WEIGHT,
-                                     transplant=transplant,
+                                     transplant=transplant, edge_weight=edge_weight,
                                      identity=identity | {"kinds": kinds, "frames": len(train)})
         results = {"floornet": train_floornet(model, train, val, config)}
         card = _card(name, data, kinds, results, config, len(train))
