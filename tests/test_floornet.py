@@ -300,8 +300,10 @@ def test_label_edges_mark_the_band_where_floor_meets_not_floor():
     assert not uniform.any()  # all floor: no edge
 
 
-def test_edge_weight_is_refused_for_nets_without_floor_labels(tmp_path):
+def test_edge_weight_is_refused_for_other_nets_and_below_zero(tmp_path):
     from vunet_gym.training.recipes import train_model
 
     with pytest.raises(ValueError, match="edge_weight applies to floornet"):
         train_model("snet", str(tmp_path), runs=str(tmp_path / "runs"), edge_weight=2.0)
+    with pytest.raises(ValueError, match="edge_weight must be >= 0"):
+        train_model("floornet", str(tmp_path), runs=str(tmp_path / "runs"), edge_weight=-1.0)

@@ -231,6 +231,8 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
     for option, value in (("transplant", transplant), ("edge_weight", edge_weight)):
         if value and name not in ("floornet", "floornet-future"):
             raise ValueError(f"{option} applies to floornet and floornet-future, not to {name!r}")
+    if not edge_weight >= 0.0:
+        raise ValueError(f"edge_weight must be >= 0, got {edge_weight}")
     if width is None:
         width = {"gonet": GONET_WIDTH, "floornet": FLOORNET_WIDTH,
                  "floornet-future": FLOORNET_WIDTH}.get(name, DEFAULT_WIDTH)
