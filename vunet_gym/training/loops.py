@@ -509,10 +509,10 @@ def _floor_batch(batch: Batch, lens: torch.Tensor) -> tuple[torch.Tensor, torch.
 def label_edges(floor: torch.Tensor, valid: torch.Tensor, px: int = EDGE_PX) -> torch.Tensor:
     """(N, K, S, S) bool: valid pixels with both a floor and a not-floor valid pixel within
     ``px`` pixels (a (2 px + 1)^2 window) of labels ``floor`` (N, K, S, S) in {0, 1}."""
-    def near(x: torch.Tensor) -> torch.Tensor:
+    def within_px(x: torch.Tensor) -> torch.Tensor:  # some pixel of x within px pixels
         return F.max_pool2d(x.flatten(0, 1)[:, None], 2 * px + 1, 1, px).view(x.shape) > 0
     is_floor = (floor == 1) & valid
-    return valid & near(is_floor.float()) & near((valid & ~is_floor).float())
+    return valid & within_px(is_floor.float()) & within_px((valid & ~is_floor).float())
 
 
 def train_floornet(model: FloorNetModel, train: Dataset, val: Dataset,
