@@ -275,15 +275,32 @@ def test_train_future_floornet_recipe_on_generated_data(tiny_data, tmp_path):
 
     card = train_model("floornet-future", tiny_data, runs=str(tmp_path / "runs"), width=4,
                        epochs=1, batch_size=8, max_steps_per_epoch=2, lr=1e-3, transplant=0.5,
-                       edge_weight=4.0, progress=False)
+                       edge_weight=4.0, edges="people", progress=False)
     assert card["hyper"]["transplant"] == 0.5
-    assert card["hyper"]["edge_weight"] == 4.0
+    assert card["hyper"]["edge_weight"] == 4.0 and card["hyper"]["edges"] == "people"
     assert card["weights"].endswith("runs/weights/floornet-future.safetensors")
     assert card["data"]["kinds"] == ["gs2", "gs3", "gs3-moving", "ped"]
     assert 0.0 <= card["training"]["floornet"]["best_val"] <= 1.0
     net = FloorNet.from_pretrained(card["weights"])
     frame = np.zeros((128, 128, 3), np.uint8)
     assert net.future(frame, frame, np.zeros(2)).shape == (1, 5, 128, 128)
+
+
+def test_people_discs_from_the_stored_positions_are_never_floor_in_the_label(tiny_data):
+    from vunet_gym.datasets.readers import episode_files, load_episode, person_discs
+
+    inside = floor_inside = 0
+    for path in episode_files(tiny_data, "ped", "train"):
+        ep = load_episode(path)
+        assert ep["people"].ndim == 3 and ep["people"].shape[0] == len(ep["images"])
+        for t in range(len(ep["images"])):
+            disc = person_discs(ep["pose"], ep["people"], t, 1)[0]
+            inside += int(disc.sum())
+            floor_inside += int((disc & ep["floor"][t]).sum())
+    assert inside > 0 and floor_inside == 0
+    static = load_episode(episode_files(tiny_data, "gs2", "train")[0])
+    assert static["people"].shape[1:] == (0, 2)
+    assert not person_discs(static["pose"], static["people"], 0, 3).any()
 
 
 def test_label_edges_mark_the_band_where_floor_meets_not_floor():
@@ -298,6 +315,10 @@ def test_label_edges_mark_the_band_where_floor_meets_not_floor():
     assert edges[1:, 3:5].all() and edges.sum() == 14  # columns 3 and 4 of rows 1-7
     uniform = label_edges(torch.ones(1, 1, 8, 8), valid, px=2)
     assert not uniform.any()  # all floor: no edge
+    person = torch.zeros(1, 1, 8, 8, dtype=torch.bool)
+    person[..., 6:, 3] = True  # a person's disc in the not-floor half, rows 6-7
+    at_person = label_edges(floor, valid, px=1, around=person)[0, 0]
+    assert at_person[5:, 3:5].all() and at_person.sum() == 6  # only rows 5-7 of the edge
 
 
 def test_edge_weight_is_refused_for_other_nets_and_below_zero(tmp_path):
@@ -307,3 +328,29 @@ def test_edge_weight_is_refused_for_other_nets_and_below_zero(tmp_path):
         train_model("snet", str(tmp_path), runs=str(tmp_path / "runs"), edge_weight=2.0)
     with pytest.raises(ValueError, match="edge_weight must be >= 0"):
         train_model("floornet", str(tmp_path), runs=str(tmp_path / "runs"), edge_weight=-1.0)
+    with pytest.raises(ValueError, match="edges must be one of"):
+        train_model("floornet-future", str(tmp_path), runs=str(tmp_path / "runs"),
+                    edge_weight=2.0, edges="walls")
+    with pytest.raises(ValueError, match="edges='people' applies to floornet-future"):
+        train_model("floornet", str(tmp_path), runs=str(tmp_path / "runs"), edge_weight=2.0,
+                    edges="people")
+    with pytest.raises(ValueError, match="edges='people' applies to floornet-future"):
+        train_model("floornet-future", str(tmp_path), runs=str(tmp_path / "runs"),
+                    edges="people")
+
+
+def test_training_on_people_discs_refuses_files_without_positions(tmp_path):
+    import h5py
+
+    from vunet_gym.datasets.generate import GenConfig, generate
+    from vunet_gym.datasets.readers import FutureFloor, episode_files
+
+    data = str(tmp_path / "data")
+    generate(GenConfig("ped", data, episodes=3, steps=4, buildings=7, seed=2), progress=False,
+             splits=("train",))
+    path = episode_files(data, "ped", "train")[0]
+    with h5py.File(path, "a") as f:
+        del f["people"]  # a file from before the people's positions were stored
+    with pytest.raises(OSError, match="no people's positions: regenerate"):
+        FutureFloor.from_episodes(data, "ped", "train", 5, people=True)
+    assert "person" not in FutureFloor.from_episodes(data, "ped", "train", 5)[0]

@@ -79,6 +79,7 @@ def _train(args: argparse.Namespace) -> None:
                            batch_size=args.batch_size, max_steps_per_epoch=args.max_steps,
                            lr=args.lr, bf16=False if args.fp32 else None, seed=args.seed,
                            transplant=args.transplant, edge_weight=args.edge_weight,
+                           edges=args.edges,
                            restart=args.restart)
         if not distributed.is_main():
             return
@@ -241,6 +242,10 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--edge-weight", type=float, default=0.0, metavar="W",
                        help="floornet, floornet-future: extra loss weight of the pixels within "
                        "2 px of the label's floor edges within 1.5 m of the robot (default: 0)")
+    train.add_argument("--edges", choices=("label", "people"), default="label",
+                       help="floornet-future: the edges --edge-weight weights: every label edge, "
+                       "or only those at people's discs (needs data generated with the people's "
+                       "positions; default: label)")
     train.add_argument("--batch-size", type=int, default=80, help="examples per step "
                        "(default: 80, the paper's)")
     train.add_argument("--max-steps", type=int, default=None,

@@ -21,6 +21,7 @@ for a seed other than 0), with datasets ``images`` (T,128,128,3) uint8, ``twist`
 ``pose`` (T,3) [x, y, yaw], ``traversable`` (T,) bool, ``floor`` (T,128,128) bool the front
 lens's drivable-floor label (:func:`vunet_gym.envs.traversability.floor_label`),
 ``free_distance`` (T,) float32 metres the robot could drive straight ahead (capped at 5 m),
+``people`` (T,n,2) float32 the people's positions (world, metres; n = 0 without people),
 ``collision`` / ``fall`` (T,) bool (True on the frame at which the robot is in collision / over
 a drop-off; the episode ends there, and that last frame's twists are 0), optionally ``depth``
 (T,60,80) float16 metres; attributes ``building``, ``split``, ``kind``, ``dt``, ``seed``,
@@ -132,7 +133,7 @@ def record_episode(cfg: GenConfig, index: int) -> dict:
         driver = Driver(style, seed=seed)
     frames: dict[str, list] = {k: [] for k in ("images", "twist", "odom_twist", "pose",
                                                "traversable", "floor", "free_distance",
-                                               "collision", "fall", "depth")}
+                                               "people", "collision", "fall", "depth")}
     for t in range(cfg.steps):
         frames["images"].append(obs["image"])
         if cfg.depth:
@@ -141,6 +142,7 @@ def record_episode(cfg: GenConfig, index: int) -> dict:
         frames["traversable"].append(info["traversable"])
         frames["floor"].append(info["floor"])
         frames["free_distance"].append(info["free_distance"])
+        frames["people"].append(info["people"])
         frames["collision"].append(info["collision"])
         frames["fall"].append(info["fall"])
         ended = info["collision"] or info["fall"] or t == cfg.steps - 1
@@ -179,7 +181,8 @@ def _start_near_drop(env, rng: np.random.Generator) -> tuple[dict, dict]:
 def _write_episode(path: str, frames: dict[str, list], attrs: dict) -> None:
     dtypes = {"images": np.uint8, "twist": np.float32, "odom_twist": np.float32,
               "pose": np.float32, "traversable": bool, "floor": bool,
-              "free_distance": np.float32, "collision": bool, "fall": bool, "depth": np.float16}
+              "free_distance": np.float32, "people": np.float32, "collision": bool, "fall": bool,
+              "depth": np.float16}
     with atomic_path(path) as tmp, h5py.File(tmp, "w") as f:
         for key, values in frames.items():
             if not values:

@@ -30,7 +30,8 @@ import torch
 from torch.utils.data import Dataset
 
 from vunet_gym.datasets.splits import KINDS, SPLITS
-from vunet_gym.models.footprint import relative_pose, warp_floor_map
+from vunet_gym.envs.crowd import PERSON_RADIUS
+from vunet_gym.models.footprint import floor_points, relative_pose, warp_floor_map
 from vunet_gym.models.images import to_float
 
 
@@ -58,13 +59,15 @@ def episode_files(root: str, kinds: Sequence[str] | str, split: str) -> list[str
 
 def load_episode(path: str, depth: bool = False) -> dict[str, np.ndarray]:
     """All arrays of one episode file (``floor`` (T, 128, 128) bool and ``free_distance`` (T,)
-    float32 metres among them); raises ``OSError`` naming the file if it is unusable (a file
-    from before the dense labels: regenerate it)."""
+    float32 metres among them, and ``people`` (T, n, 2) where the file has them); raises
+    ``OSError`` naming the file if it is unusable (a file from before the dense labels:
+    regenerate it)."""
     keys = ["images", "twist", "odom_twist", "pose", "traversable", "floor", "free_distance",
             "collision", "fall"]
     try:
         with h5py.File(path, "r") as f:
-            data = {k: f[k][:] for k in keys + (["depth"] if depth else [])}
+            data = {k: f[k][:] for k in keys + (["depth"] if depth else [])
+                    + (["people"] if "people" in f else [])}
     except (OSError, KeyError) as err:
         raise OSError(f"episode file {path} is missing or corrupt: {err}") from err
     n = len(data["images"])
@@ -183,41 +186,75 @@ def future_floor_targets(floor: np.ndarray, poses: np.ndarray, t: int, steps: in
     return out
 
 
+def person_discs(poses: np.ndarray, people: np.ndarray, t: int, steps: int,
+                 size: int = 128) -> np.ndarray:
+    """(steps, S, S) bool: the floor pixels of frame ``t``'s view whose floor point lies in a
+    person's disc (``PERSON_RADIUS``, the label's) k = 0 .. steps - 1 periods later, from an
+    episode's ``poses`` (N, 3) [x, y, yaw] and ``people`` (N, n, 2) (world, metres); False
+    past the episode's end."""
+    points, down = floor_points(size)
+    x, y, yaw = (float(c) for c in poses[t])
+    c, s = np.cos(yaw), np.sin(yaw)
+    world = np.stack([x + c * points[down, 0] - s * points[down, 1],
+                      y + s * points[down, 0] + c * points[down, 1]], axis=1)  # (M, 2)
+    out = np.zeros((steps, size, size), bool)
+    for k in range(min(steps, len(people) - t)):
+        if len(people[t + k]):
+            gap = np.linalg.norm(world[:, None] - people[t + k][None], axis=-1).min(axis=1)
+            out[k][down] = gap < PERSON_RADIUS
+    return out
+
+
 class FutureFloor(Dataset):
     """Pairs of frames with the floor maps now and ``steps - 1`` periods ahead, in the current
     view (:func:`future_floor_targets`), for the two-frame FloorNet: items ``{"image": (6, S, S)
     frames t-1, t in [-1, 1], "twist": (2,) measured t-1 -> t, "floor": (steps, S, S) uint8
-    (1 floor, 0 not, ``IGNORE`` unlabelled)}``."""
+    (1 floor, 0 not, ``IGNORE`` unlabelled)}``, and with ``people`` also ``"person": (steps, S,
+    S) bool`` (:func:`person_discs`)."""
 
-    def __init__(self, images: np.ndarray, twists: np.ndarray, floor: np.ndarray) -> None:
+    def __init__(self, images: np.ndarray, twists: np.ndarray, floor: np.ndarray,
+                 person: np.ndarray | None = None) -> None:
         if not len(images) == len(twists) == len(floor) or images.shape[1] != 2:
             raise ValueError(f"need images (N, 2, S, S, 3), twists (N, 2), floor (N, K, S, S); "
                              f"got {images.shape}, {twists.shape}, {floor.shape}")
+        if person is not None and person.shape != floor.shape:
+            raise ValueError(f"person {person.shape} must have floor's shape {floor.shape}")
         self.images, self.twists, self.floor = images, twists.astype(np.float32), floor
+        self.person = person
 
     @classmethod
     def from_episodes(cls, root: str, kinds: Sequence[str] | str, split: str, steps: int,
-                      stride: int = 1) -> FutureFloor:
-        """Every ``stride``-th frame t >= 1 of the episodes of ``kinds`` in ``split``."""
-        images, twists, floor = [], [], []
+                      stride: int = 1, people: bool = False) -> FutureFloor:
+        """Every ``stride``-th frame t >= 1 of the episodes of ``kinds`` in ``split``;
+        ``people``: with the people's discs (files generated with people's positions)."""
+        images, twists, floor, person = [], [], [], []
         paths = episode_files(root, kinds, split)
         if not paths:
             raise ValueError(f"no episodes of {kinds} in split {split!r} under {root!r}")
         for path in paths:
             ep = load_episode(path)
+            if people and "people" not in ep:
+                raise OSError(f"episode file {path} has no people's positions: regenerate the "
+                              "data set (vunet-gym generate) to train on people's discs")
             for t in range(1, len(ep["images"]), stride):
                 images.append(ep["images"][t - 1:t + 1])
                 twists.append(ep["odom_twist"][t - 1])
                 floor.append(future_floor_targets(ep["floor"], ep["pose"], t, steps))
-        return cls(np.stack(images), np.stack(twists), np.stack(floor))
+                if people:
+                    person.append(person_discs(ep["pose"], ep["people"], t, steps))
+        return cls(np.stack(images), np.stack(twists), np.stack(floor),
+                   np.stack(person) if people else None)
 
     def __len__(self) -> int:
         return len(self.floor)
 
     def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
-        return {"image": to_float(self.images[i]).flatten(0, 1),
+        item = {"image": to_float(self.images[i]).flatten(0, 1),
                 "twist": torch.from_numpy(self.twists[i]),
                 "floor": torch.from_numpy(self.floor[i])}
+        if self.person is not None:
+            item["person"] = torch.from_numpy(self.person[i])
+        return item
 
 
 def balanced_targets(episodes: Sequence[dict[str, np.ndarray]], per_class: int, before: int = 4,

@@ -473,18 +473,25 @@ class FloorNetTrainConfig(TrainConfig):
     extra loss weight of the pixels whose floor lies within ``NEAR_RANGE`` of the robot, where
     the footprints are (0: every lens pixel alike). ``edge_weight``: extra loss weight of those
     near pixels within ``EDGE_PX`` pixels of an edge of the label (floor beside not floor), where
-    a footprint's lowest pixel is decided. ``transplant``: the share of frames whose floor on one
-    side of a random ground line is another frame's floor
-    (:func:`~vunet_gym.training.floor_transplant.transplant_floor`)."""
+    a footprint's lowest pixel is decided; ``edges``: which edges, ``"label"`` every one,
+    ``"people"`` only those at people's discs (items with ``"person"`` masks). ``transplant``:
+    the share of frames whose floor on one side of a random ground line is another frame's
+    floor (:func:`~vunet_gym.training.floor_transplant.transplant_floor`)."""
 
     flip: bool = True
     near_weight: float = 0.0
     edge_weight: float = 0.0
+    edges: str = "label"
     transplant: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.edges not in EDGES:
+            raise ValueError(f"edges must be one of {EDGES}, got {self.edges!r}")
 
 
 NEAR_RANGE = 1.5  # metres: FloorNetTrainConfig.near_weight's region
 EDGE_PX = 2  # pixels: FloorNetTrainConfig.edge_weight's band either side of a label edge
+EDGES = ("label", "people")  # FloorNetTrainConfig.edges
 
 
 def floor_iou(probabilities: torch.Tensor, floor: torch.Tensor, valid: torch.Tensor,
@@ -506,13 +513,20 @@ def _floor_batch(batch: Batch, lens: torch.Tensor) -> tuple[torch.Tensor, torch.
     return floor.float(), lens & (floor != IGNORE)
 
 
-def label_edges(floor: torch.Tensor, valid: torch.Tensor, px: int = EDGE_PX) -> torch.Tensor:
+def _within_px(x: torch.Tensor, px: int) -> torch.Tensor:
+    """(N, K, S, S) bool: some True pixel of ``x`` (N, K, S, S) within ``px`` pixels (a
+    (2 px + 1)^2 window)."""
+    return F.max_pool2d(x.float().flatten(0, 1)[:, None], 2 * px + 1, 1, px).view(x.shape) > 0
+
+
+def label_edges(floor: torch.Tensor, valid: torch.Tensor, px: int = EDGE_PX,
+                around: torch.Tensor | None = None) -> torch.Tensor:
     """(N, K, S, S) bool: valid pixels with both a floor and a not-floor valid pixel within
-    ``px`` pixels (a (2 px + 1)^2 window) of labels ``floor`` (N, K, S, S) in {0, 1}."""
-    def within_px(x: torch.Tensor) -> torch.Tensor:  # some pixel of x within px pixels
-        return F.max_pool2d(x.flatten(0, 1)[:, None], 2 * px + 1, 1, px).view(x.shape) > 0
+    ``px`` pixels (a (2 px + 1)^2 window) of labels ``floor`` (N, K, S, S) in {0, 1}, and, given
+    ``around`` (N, K, S, S) bool, a pixel of ``around`` too."""
     is_floor = (floor == 1) & valid
-    return valid & within_px(is_floor.float()) & within_px((valid & ~is_floor).float())
+    edges = valid & _within_px(is_floor, px) & _within_px(valid & ~is_floor, px)
+    return edges if around is None else edges & _within_px(around, px)
 
 
 def train_floornet(model: FloorNetModel, train: Dataset, val: Dataset,
@@ -539,7 +553,9 @@ def train_floornet(model: FloorNetModel, train: Dataset, val: Dataset,
         batch = dict(batch)
         if config.flip:
             mask = (torch.rand(len(batch["image"]), generator=gen) < 0.5).to(config.device)
-            batch["image"], batch["floor"] = (_flip(batch[k], mask) for k in ("image", "floor"))
+            for key in ("image", "floor", "person"):
+                if key in batch:
+                    batch[key] = _flip(batch[key], mask)
             if "twist" in batch:
                 sign = torch.where(mask, -1.0, 1.0)
                 batch["twist"] = batch["twist"] * torch.stack([torch.ones_like(sign), sign], 1)
@@ -552,7 +568,8 @@ def train_floornet(model: FloorNetModel, train: Dataset, val: Dataset,
         per_pixel = F.binary_cross_entropy_with_logits(logits.float(), floor, reduction="none")
         w = weight * valid
         if config.edge_weight:
-            w = w + config.edge_weight * near * label_edges(floor, valid)
+            around = batch["person"] if config.edges == "people" else None
+            w = w + config.edge_weight * near * label_edges(floor, valid, around=around)
         loss = (per_pixel * w).sum() / w.sum().clamp_min(1.0)
         opt.zero_grad()
         loss.backward()

@@ -77,6 +77,7 @@ from vunet_gym.models.pretrained import (
 from vunet_gym.provenance import WEIGHTS_DIR, git_commit, shipped_weights, weights_digest
 from vunet_gym.training import distributed
 from vunet_gym.training.loops import (
+    EDGES,
     DNetTrainConfig,
     FloorNetTrainConfig,
     GONetTrainConfig,
@@ -211,7 +212,7 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
                 width: int | None = None, epochs: int = 10, gan_epochs: int | None = None,
                 batch_size: int = 80, max_steps_per_epoch: int | None = None, lr: float = 1e-4,
                 bf16: bool | None = None, seed: int = 0, transplant: float = 0.0,
-                edge_weight: float = 0.0, progress: bool = True,
+                edge_weight: float = 0.0, edges: str = "label", progress: bool = True,
                 restart: bool = False) -> dict[str, Any]:
     """Train ``name`` (see the module docstring), save its weights and card; returns the card.
     ``weights_dir`` None: ``RUNS/weights``; ``width`` None: ``GONET_WIDTH`` for gonet,
@@ -220,7 +221,9 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
     (:func:`~vunet_gym.models.inference.bf16_supported`; emulated bfloat16 is slow);
     ``transplant`` (the FloorNets): the share of frames given floor transplants (0: none);
     ``edge_weight`` (the FloorNets): the extra loss weight of the label's edges near the robot
-    (:class:`~vunet_gym.training.loops.FloorNetTrainConfig`; 0: none).
+    (:class:`~vunet_gym.training.loops.FloorNetTrainConfig`; 0: none); ``edges``
+    (floornet-future): which edges, ``"label"`` every one, ``"people"`` those at people's discs
+    (the data's people positions).
     A rerun resumes from ``RUNS/NAME``'s checkpoints if its settings match (else ValueError
     naming them); ``restart`` starts afresh."""
     if name not in NAMES:
@@ -233,6 +236,11 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
             raise ValueError(f"{option} applies to floornet and floornet-future, not to {name!r}")
     if not edge_weight >= 0.0:
         raise ValueError(f"edge_weight must be >= 0, got {edge_weight}")
+    if edges not in EDGES:
+        raise ValueError(f"edges must be one of {EDGES}, got {edges!r}")
+    if edges == "people" and (name != "floornet-future" or not edge_weight):
+        raise ValueError(f"edges='people' applies to floornet-future with an edge_weight > 0, "
+                         f"not to {name!r} with edge_weight {edge_weight}")
     if width is None:
         width = {"gonet": GONET_WIDTH, "floornet": FLOORNET_WIDTH,
                  "floornet-future": FLOORNET_WIDTH}.get(name, DEFAULT_WIDTH)
@@ -274,12 +282,12 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
         _save(FloorNet(model), path, card)
     elif name == "floornet-future":
         kinds = sorted(FUTURE_FLOOR_KINDS)
-        train, val = (ConcatDataset([FutureFloor.from_episodes(data, k, s, FUTURE_STEPS + 1, stride)
-                                     for k, stride in FUTURE_FLOOR_KINDS.items()])
-                      for s in ("train", "val"))
+        train, val = (ConcatDataset([FutureFloor.from_episodes(
+            data, k, s, FUTURE_STEPS + 1, stride, people=edges == "people" and s == "train")
+            for k, stride in FUTURE_FLOOR_KINDS.items()]) for s in ("train", "val"))
         model = FloorNetModel(width, 128, frames=2, steps=FUTURE_STEPS + 1)
         config = FloorNetTrainConfig(**common, near_weight=FUTURE_FLOOR_NEAR_WEIGHT,
-                                     transplant=transplant, edge_weight=edge_weight,
+                                     transplant=transplant, edge_weight=edge_weight, edges=edges,
                                      identity=identity | {"kinds": kinds, "frames": len(train)})
         results = {"floornet": train_floornet(model, train, val, config)}
         card = _card(name, data, kinds, results, config, len(train))
