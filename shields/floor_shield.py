@@ -45,12 +45,15 @@ from vunet_gym.shields.base import Entry, PredictionError, Shield
 from vunet_gym.shields.vunet_shield import _pretrained
 
 WEIGHTS = "floornet-future"  # the shipped weights' file stem
-FLOOR_P_MIN = 0.8
-"""The default threshold, chosen on the validation buildings' operating curve (careful and
-reckless drivers, 6 episodes per scenario; docs/experiments.md, session 14): avoided 39 / 56 /
-72 % of the reckless collisions at 13.7 / 17.6 / 31.3 % false stops for p_min 0.7 / 0.8 / 0.9.
-A footprint's score is its lowest pixel, and FloorNet's errors are missed obstacles more than
-false ones, so the paper's 0.5 is too low here."""
+FLOOR_P_MIN = {"multipath": 0.8, "early_warning": 0.7}
+"""The default threshold of each mode, chosen on the validation buildings (docs/experiments.md).
+Multi-path, on the operating curve (careful and reckless drivers, 6 episodes per scenario,
+session 14): avoided 39 / 56 / 72 % of the reckless collisions at 13.7 / 17.6 / 31.3 % false
+stops for p_min 0.7 / 0.8 / 0.9. Early warning (session 24, 20 episodes per cell, three
+scenarios and drivers), 0.7 against 0.8: the same 5 of 60 reckless charges hit, careful false
+stops 25.0 against 26.3 %, noisy 15.4 against 18.9 % (Crossing alone slightly worse). A footprint's
+score is its lowest pixel, and FloorNet's errors are missed obstacles more than false ones, so
+the paper's 0.5 is too low here."""
 
 STEER_MARGIN = 0.05
 """Metres added to the disc's radius on the paths the shield steers into (multi-path, until a
@@ -98,7 +101,7 @@ class FloorShield(Shield):
         floornet: a :class:`FutureFloorEstimator`; None loads the shipped
             ``floornet-future`` weights.
         lookahead: metres of floor beyond each period's travel that must be free.
-        p_min: the traversable-probability threshold (``FLOOR_P_MIN``).
+        p_min: the traversable-probability threshold; None: ``FLOOR_P_MIN`` of ``mode``.
         keep_reach: multi-path: slowed proposals keep the proposal's reach (module docstring);
             False scores each row on its own travel plus ``lookahead``.
         steer_margin: multi-path: metres added to the disc's radius on the paths the shield
@@ -107,7 +110,7 @@ class FloorShield(Shield):
 
     def __init__(self, env: gym.Env, mode: str = "multipath",
                  floornet: FutureFloorEstimator | None = None, lookahead: float = LOOKAHEAD,
-                 p_min: float = FLOOR_P_MIN, keep_reach: bool = True,
+                 p_min: float | None = None, keep_reach: bool = True,
                  steer_margin: float = STEER_MARGIN,
                  **shield_kwargs: Any) -> None:
         gym.utils.RecordConstructorArgs.__init__(self, mode=mode, floornet=floornet,
@@ -115,7 +118,8 @@ class FloorShield(Shield):
                                                  keep_reach=keep_reach,
                                                  steer_margin=steer_margin, **shield_kwargs,
                                                  _disable_deepcopy=True)
-        super().__init__(env, mode, p_min=p_min, **shield_kwargs)
+        p_min = FLOOR_P_MIN.get(mode, FLOOR_P_MIN["multipath"]) if p_min is None else p_min
+        super().__init__(env, mode, p_min=p_min, **shield_kwargs)  # (refuses an unknown mode)
         if not lookahead >= 0.0:
             raise ValueError(f"lookahead must be >= 0 m, got {lookahead}")
         self.floornet = _pretrained("FloorNet", WEIGHTS) if floornet is None else floornet

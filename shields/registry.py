@@ -26,9 +26,10 @@ CAMERA_FREE = ("none", "depth", "oracle")
 PAPER_P_MIN = 0.5  # the paper's threshold: every shield's but FloorShield's default
 
 
-def default_p_min(name: str) -> float:
-    """The traversable-probability threshold shield ``name`` runs at when none is given."""
-    return FLOOR_P_MIN if name == "floor" else PAPER_P_MIN
+def default_p_min(name: str, mode: str = "multipath") -> float:
+    """The traversable-probability threshold shield ``name`` runs at in ``mode`` when none is
+    given."""
+    return FLOOR_P_MIN[mode] if name == "floor" else PAPER_P_MIN
 
 
 def make_shield(name: str, env: gym.Env, **kwargs: Any) -> gym.Env:

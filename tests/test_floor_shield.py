@@ -14,7 +14,8 @@ from vunet_gym.envs.constants import CAMERA_HEIGHT, CONTROL_PERIOD
 from vunet_gym.envs.lens import project_fisheye
 from vunet_gym.models.floornet import FloorNetModel
 from vunet_gym.models.footprint import path_masks, swept_masks
-from vunet_gym.shields.floor_shield import FloorShield, path_probabilities
+from vunet_gym.shields.floor_shield import FLOOR_P_MIN, FloorShield, path_probabilities
+from vunet_gym.shields.registry import default_p_min
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
@@ -120,6 +121,26 @@ def test_the_shield_slows_a_proposal_down_before_the_obstacle():
         FloorShield(env, floornet=StubFloorNet(maps_with_obstacle(2.0)), lookahead=-0.1)
     with pytest.raises(ValueError, match="maps"):
         FloorShield(env, floornet=StubFloorNet(maps_with_obstacle(2.0)), horizon=5)
+    env.close()
+
+
+def test_each_mode_runs_at_its_own_threshold():
+    """Every floor pixel at 0.75: under multi-path's 0.8 the proposal is unsafe, over early
+    warning's 0.7 it passes; a p_min given overrides the mode's."""
+    env = gym.make("vunet_gym/Static-v0", buildings=[3], max_episode_steps=5)
+    dim = StubFloorNet(np.full((5, 128, 128), 0.75, np.float32))
+    proposal = np.array([0.5, 0.0], np.float32)
+    sources = {}
+    for mode, p_min in (("multipath", None), ("early_warning", None), ("early_warning", 0.8)):
+        shield = FloorShield(env, mode=mode, floornet=dim, p_min=p_min)
+        assert shield.p_min == (FLOOR_P_MIN[mode] if p_min is None else p_min)
+        assert default_p_min("floor", mode) == FLOOR_P_MIN[mode]
+        shield.reset(seed=0)
+        sources[mode, p_min] = shield.assess(proposal)["source"]
+    assert sources["multipath", None] != "proposed"
+    assert sources["early_warning", None] == "proposed"
+    assert sources["early_warning", 0.8] != "proposed"
+    assert default_p_min("vunet", "early_warning") == 0.5  # the paper's, in every mode
     env.close()
 
 

@@ -5,8 +5,9 @@ from __future__ import annotations
 
 import argparse
 
-SHIELD_KWARGS_HELP = ("p_min 0.5 (traversable-probability threshold; floor: 0.8, chosen on the "
-                      "validation buildings), horizon 4 periods of "
+SHIELD_KWARGS_HELP = ("p_min 0.5 (traversable-probability threshold; floor: 0.8 in multi-path, "
+                      "0.7 in early warning, chosen on the validation buildings), horizon 4 "
+                      "periods of "
                       "1/3 s, paths at v_max 0.5 m/s with omega in {1, 0.5, 0, -0.5, -1} rad/s")
 
 

@@ -87,7 +87,7 @@ class EvalConfig:
 
     def shield_p_min(self, shield: str) -> float:
         """The threshold ``shield`` runs at: ``p_min``, else the shield's default."""
-        return default_p_min(shield) if self.p_min is None else self.p_min
+        return default_p_min(shield, self.mode) if self.p_min is None else self.p_min
 
     def cell_key(self, shield: str, depth_threshold: float) -> dict[str, Any]:
         """What a cell's episodes depend on (more ``episodes`` extend a cell), with the

@@ -23,7 +23,7 @@ folder (default: the shipped ones). Conventions:
 - Floor geometry: the target frame t's label footprint placed by geometry in frame t - k's view
   (the rectangle ahead of the pose the k commanded twists reach) and scored on FloorNet's map of
   frame t - k (one-frame), or on the two-frame FloorNet's map of k periods ahead (future, when
-  ``floornet-future.safetensors`` is there, also at the floor shield's threshold
+  ``floornet-future.safetensors`` is there, also at the floor shield's multi-path threshold
   ``FLOOR_P_MIN``); k = 0 is the real frame itself.
 """
 
@@ -280,7 +280,8 @@ def evaluate(root: str, out: str, weights_dir: Path = WEIGHTS_DIR, per_class: in
     for name, by_k in geometry.items():
         for k, t in by_k.items():
             for way, p in models.geometric_scores(t, k).items():
-                rows = {way: 0.5} | ({f"{way} (p > {FLOOR_P_MIN:g})": FLOOR_P_MIN}
+                p_shield = FLOOR_P_MIN["multipath"]
+                rows = {way: 0.5} | ({f"{way} (p > {p_shield:g})": p_shield}
                                      if way == "future" else {})
                 for row, p_min in rows.items():
                     results["floor_geometry"].setdefault(row, {}).setdefault(name, {})[k] = \
