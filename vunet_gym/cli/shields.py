@@ -145,7 +145,7 @@ def add_shield_commands(sub: argparse._SubParsersAction) -> None:
                     help="shield mode (default: multipath)")
     ev.add_argument("--p-min", type=float, default=None, help="traversable-probability "
                     "threshold of every shield (default: each shield's own: the paper's 0.5, "
-                    "floor's 0.8)")
+                    "floor's 0.8 in multi-path and 0.7 in early warning)")
     ev.add_argument("--stop-steps", type=int, default=None,
                     help="stop window p(t) .. p(t + N) (default: the shield's, "
                     "shields.base.STOP_STEPS)")
@@ -211,7 +211,7 @@ def add_shield_commands(sub: argparse._SubParsersAction) -> None:
                     help="shield mode (default: multipath)")
     rl.add_argument("--p-min", type=float, default=None, help="the shield's traversable-"
                     "probability threshold (default: the shield's own: the paper's 0.5, "
-                    "floor's 0.8)")
+                    "floor's 0.8 in multi-path and 0.7 in early warning)")
     rl.add_argument("--intervention-penalty", type=float, default=0.0,
                     help="reward subtracted per intervened step (default: 0)")
     rl.add_argument("--stop-turn", type=float, default=0.0,
