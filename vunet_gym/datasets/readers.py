@@ -31,7 +31,7 @@ from torch.utils.data import Dataset
 
 from vunet_gym.datasets.splits import KINDS, SPLITS
 from vunet_gym.envs.crowd import PERSON_RADIUS
-from vunet_gym.models.footprint import floor_points, relative_pose, warp_floor_map
+from vunet_gym.models.footprint import floor_points, from_frame, relative_pose, warp_floor_map
 from vunet_gym.models.images import to_float
 
 
@@ -193,10 +193,7 @@ def person_discs(poses: np.ndarray, people: np.ndarray, t: int, steps: int,
     episode's ``poses`` (N, 3) [x, y, yaw] and ``people`` (N, n, 2) (world, metres); False
     past the episode's end."""
     points, down = floor_points(size)
-    x, y, yaw = (float(c) for c in poses[t])
-    c, s = np.cos(yaw), np.sin(yaw)
-    world = np.stack([x + c * points[down, 0] - s * points[down, 1],
-                      y + s * points[down, 0] + c * points[down, 1]], axis=1)  # (M, 2)
+    world = np.stack(from_frame(points[down], np.asarray(poses[t], np.float64)), axis=1)  # (M, 2)
     out = np.zeros((steps, size, size), bool)
     for k in range(min(steps, len(people) - t)):
         if len(people[t + k]):

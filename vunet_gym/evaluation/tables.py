@@ -277,10 +277,10 @@ def evaluate(root: str, out: str, weights_dir: Path = WEIGHTS_DIR, per_class: in
                 for k, t in by_k.items()}
             results["floornet_grid"][name] = {
                 k: _accuracy(label_scores(grid_maps[k]), t.labels) for k, t in by_k.items()}
+    p_shield = FLOOR_P_MIN["multipath"]
     for name, by_k in geometry.items():
         for k, t in by_k.items():
             for way, p in models.geometric_scores(t, k).items():
-                p_shield = FLOOR_P_MIN["multipath"]
                 rows = {way: 0.5} | ({f"{way} (p > {p_shield:g})": p_shield}
                                      if way == "future" else {})
                 for row, p_min in rows.items():

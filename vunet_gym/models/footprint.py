@@ -152,6 +152,14 @@ def to_frame(points: np.ndarray, pose: np.ndarray) -> tuple[np.ndarray, np.ndarr
     return c * dx + s * dy, -s * dx + c * dy
 
 
+def from_frame(points: np.ndarray, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(x, y) of ``points`` (..., 2), given in the frame of ``pose`` [x, y, yaw], in the frame
+    ``pose`` is given in: the inverse of :func:`to_frame`."""
+    c, s = np.cos(pose[2]), np.sin(pose[2])
+    px, py = points[..., 0], points[..., 1]
+    return pose[0] + c * px - s * py, pose[1] + s * px + c * py
+
+
 def relative_pose(origin: np.ndarray, pose: np.ndarray) -> np.ndarray:
     """(3,) ``pose`` [x, y, yaw] (world) in the robot frame of ``origin`` [x, y, yaw] (world)."""
     x, y = to_frame(np.asarray(pose[:2], np.float64), np.asarray(origin, np.float64))
@@ -197,10 +205,8 @@ def floor_pixels_from(poses: np.ndarray, size: int = IMAGE_SIZE, fov_deg: float 
     where that pixel's ray hits the floor at all)."""
     points, down = floor_points(size, fov_deg, height)
     out = np.empty((len(poses), size, size, 2), np.float32)
-    for k, (x, y, yaw) in enumerate(np.asarray(poses, np.float64)):
-        c, s = np.cos(yaw), np.sin(yaw)
-        px = x + c * points[..., 0] - s * points[..., 1]
-        py = y + s * points[..., 0] + c * points[..., 1]
+    for k, pose in enumerate(np.asarray(poses, np.float64)):
+        px, py = from_frame(points, pose)
         out[k] = project_fisheye(np.stack([px, py, np.full_like(px, -height)], axis=-1), size,
                                  fov_deg)
     return out, down
