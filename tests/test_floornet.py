@@ -275,13 +275,15 @@ def test_train_future_floornet_recipe_on_generated_data(tiny_data, tmp_path):
 
     card = train_model("floornet-future", tiny_data, runs=str(tmp_path / "runs"), width=4,
                        epochs=1, batch_size=8, max_steps_per_epoch=2, lr=1e-3, transplant=0.5,
-                       edge_weight=4.0, edges="people", progress=False)
-    assert card["hyper"]["transplant"] == 0.5
+                       edge_weight=4.0, edges="people", full_res=True, footprint_weight=1.0,
+                       progress=False)
+    assert card["hyper"]["transplant"] == 0.5 and card["hyper"]["footprint_weight"] == 1.0
     assert card["hyper"]["edge_weight"] == 4.0 and card["hyper"]["edges"] == "people"
     assert card["weights"].endswith("runs/weights/floornet-future.safetensors")
     assert card["data"]["kinds"] == ["gs2", "gs3", "gs3-moving", "ped"]
     assert 0.0 <= card["training"]["floornet"]["best_val"] <= 1.0
     net = FloorNet.from_pretrained(card["weights"])
+    assert net.model.config["full_res"] and net.model.full is not None  # the card's architecture
     frame = np.zeros((128, 128, 3), np.uint8)
     assert net.future(frame, frame, np.zeros(2)).shape == (1, 5, 128, 128)
 
@@ -321,11 +323,45 @@ def test_label_edges_mark_the_band_where_floor_meets_not_floor():
     assert at_person[5:, 3:5].all() and at_person.sum() == 6  # only rows 5-7 of the edge
 
 
-def test_edge_weight_is_refused_for_other_nets_and_below_zero(tmp_path):
+def test_footprint_loss_charges_the_lowest_pixel_of_each_footprint():
+    from vunet_gym.training.loops import footprint_loss
+
+    masks = torch.zeros(2, 1, 6, dtype=torch.bool)
+    masks[0, 0, :3] = True  # footprint 0: pixels 0-2
+    masks[1, 0, 2:5] = True  # footprint 1: pixels 2-4; pixel 5 is in neither
+    floor = torch.ones(1, 1, 6)
+    valid = torch.ones(1, 1, 6, dtype=torch.bool)
+    sure = torch.full((1, 1, 6), 8.0)
+    base = footprint_loss(sure, floor, valid, masks).item()
+    assert base < 1e-3
+    beside = sure.clone()
+    beside[..., 5] = -8.0  # a false obstacle outside every footprint costs nothing
+    assert footprint_loss(beside, floor, valid, masks).item() == pytest.approx(base)
+    one = sure.clone()
+    one[..., 0] = -8.0  # one low pixel in a free footprint costs that footprint's whole loss
+    assert footprint_loss(one, floor, valid, masks).item() == pytest.approx(8.0 / 2, abs=1e-2)
+    wall = floor.clone()
+    wall[..., 4] = 0.0  # an obstacle in footprint 1 read as floor: a miss, as costly
+    assert footprint_loss(sure, wall, valid, masks).item() == pytest.approx(8.0 / 2, abs=1e-2)
+    unseen = valid.clone()
+    unseen[..., 2:5] = False  # footprint 1 has no labelled pixel: left out
+    assert footprint_loss(sure, wall, unseen, masks).item() == pytest.approx(base, abs=1e-3)
+    logits = one.clone().requires_grad_()
+    footprint_loss(logits, floor, valid, masks).backward()
+    grad = logits.grad[0, 0]
+    assert grad[0] != 0 and grad[1] == 0 and grad[5] == 0  # only footprints' lowest pixels
+
+
+def test_floornet_training_options_are_refused_for_other_nets_and_bad_values(tmp_path):
     from vunet_gym.training.recipes import train_model
 
-    with pytest.raises(ValueError, match="edge_weight applies to floornet"):
-        train_model("snet", str(tmp_path), runs=str(tmp_path / "runs"), edge_weight=2.0)
+    for option in ({"edge_weight": 2.0}, {"full_res": True}, {"footprint_weight": 1.0}):
+        name = next(iter(option))
+        with pytest.raises(ValueError, match=f"{name} applies to floornet"):
+            train_model("snet", str(tmp_path), runs=str(tmp_path / "runs"), **option)
+    with pytest.raises(ValueError, match="footprint_weight must be >= 0"):
+        train_model("floornet-future", str(tmp_path), runs=str(tmp_path / "runs"),
+                    footprint_weight=-1.0)
     with pytest.raises(ValueError, match="edge_weight must be >= 0"):
         train_model("floornet", str(tmp_path), runs=str(tmp_path / "runs"), edge_weight=-1.0)
     with pytest.raises(ValueError, match="edges must be one of"):

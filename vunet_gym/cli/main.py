@@ -79,7 +79,8 @@ def _train(args: argparse.Namespace) -> None:
                            batch_size=args.batch_size, max_steps_per_epoch=args.max_steps,
                            lr=args.lr, bf16=False if args.fp32 else None, seed=args.seed,
                            transplant=args.transplant, edge_weight=args.edge_weight,
-                           edges=args.edges,
+                           edges=args.edges, full_res=args.full_res,
+                           footprint_weight=args.footprint_weight,
                            restart=args.restart)
         if not distributed.is_main():
             return
@@ -246,6 +247,14 @@ def build_parser() -> argparse.ArgumentParser:
                        help="floornet-future: the edges --edge-weight weights: every label edge, "
                        "or only those at people's discs (needs data generated with the people's "
                        "positions; default: label)")
+    train.add_argument("--full-res", action="store_true",
+                       help="floornet, floornet-future: a decoder that reaches full resolution, "
+                       "the input as its last skip (default: off, as the shipped weights: the "
+                       "maps are upsampled from half resolution)")
+    train.add_argument("--footprint-weight", type=float, default=0.0, metavar="W",
+                       help="floornet, floornet-future: weight of a second loss on the lowest "
+                       "pixel of the robot's footprints along 15 held twists, the quantity the "
+                       "floor shield thresholds (default: 0)")
     train.add_argument("--batch-size", type=int, default=80, help="examples per step "
                        "(default: 80, the paper's)")
     train.add_argument("--max-steps", type=int, default=None,

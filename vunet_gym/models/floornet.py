@@ -8,10 +8,12 @@ the floor that will be drivable k control periods from now, in the *current* vie
 The robot's own next motion is not an input: it is geometry, applied to the maps afterwards
 (:mod:`vunet_gym.models.footprint`), so one pass serves every candidate path.
 
-Four stride-2 levels (``width`` x 1, 2, 4, 8 channels, 3x3 convolutions, BatchNorm, ReLU), a
-decoder with skip connections that stops at half resolution, and a bilinear upsampling of the
-logits to S: the floor's edges need no finer detail than the footprint masks resolve, and the
-last full-resolution layers are the costly ones on a CPU.
+Four stride-2 levels (``width`` x 1, 2, 4, 8 channels, 3x3 convolutions, BatchNorm, ReLU) and
+a decoder with skip connections that stops at half resolution; the logits are upsampled
+bilinearly to S. With ``full_res`` the decoder goes one level further: the half-resolution
+features, upsampled, meet the input itself (frames and twist planes) in two 3x3 layers of
+``width // 2`` channels at S, so that the map's edges are placed from the pixels rather than
+interpolated (one half-resolution pixel spans 4-5 cm of floor at 0.8 m).
 """
 
 from __future__ import annotations
@@ -36,10 +38,11 @@ class FloorNetModel(nn.Module):
         image_size: S, a multiple of 16.
         frames: input frames, 1 (the current one) or 2 (previous and current, with the twist).
         steps: output maps, 1 (now) or H + 1 (now and 1 .. H periods ahead).
+        full_res: decode to S with the input as the last skip (module docstring).
     """
 
     def __init__(self, width: int = 16, image_size: int = 128, frames: int = 1,
-                 steps: int = 1) -> None:
+                 steps: int = 1, full_res: bool = False) -> None:
         super().__init__()
         if image_size % 16:
             raise ValueError(f"image_size must be a multiple of 16, got {image_size}")
@@ -48,6 +51,8 @@ class FloorNetModel(nn.Module):
         self.config = {"width": width, "image_size": image_size}
         if (frames, steps) != (1, 1):
             self.config |= {"frames": frames, "steps": steps}
+        if full_res:
+            self.config["full_res"] = True
         self.frames, self.steps = frames, steps
         chs = [width, 2 * width, 4 * width, 8 * width]
         in_ch = 3 * frames + (2 if frames > 1 else 0)
@@ -55,7 +60,9 @@ class FloorNetModel(nn.Module):
             nn.Sequential(_block(chs[i - 1], chs[i], 2), _block(chs[i], chs[i], 1))
             for i in range(1, 4)])
         self.up = nn.ModuleList(_block(chs[i + 1] + chs[i], chs[i], 1) for i in range(3))
-        self.head = nn.Conv2d(chs[0], steps, 1)
+        self.full = nn.Sequential(_block(chs[0] + in_ch, width // 2, 1),
+                                  _block(width // 2, width // 2, 1)) if full_res else None
+        self.head = nn.Conv2d(width // 2 if full_res else chs[0], steps, 1)
 
     def forward(self, x: torch.Tensor, twist: torch.Tensor | None = None) -> torch.Tensor:
         """Logits (B, S, S) for ``steps`` 1, else (B, steps, S, S), of frames ``x``
@@ -74,7 +81,11 @@ class FloorNetModel(nn.Module):
         for i in (2, 1, 0):
             h = F.interpolate(h, size=skips[i].shape[-2:], mode="bilinear", align_corners=False)
             h = self.up[i](torch.cat((h, skips[i]), dim=1))
-        logits = self.head(h)
-        logits = F.interpolate(logits, size=x.shape[-2:], mode="bilinear",
-                               align_corners=False).float()
+        if self.full is None:
+            logits = F.interpolate(self.head(h), size=x.shape[-2:], mode="bilinear",
+                                   align_corners=False)
+        else:
+            h = F.interpolate(h, size=x.shape[-2:], mode="bilinear", align_corners=False)
+            logits = self.head(self.full(torch.cat((h, x), dim=1)))
+        logits = logits.float()
         return logits[:, 0] if self.steps == 1 else logits

@@ -39,11 +39,12 @@ from torch.utils.data import DataLoader, Dataset, RandomSampler
 from torch.utils.tensorboard import SummaryWriter
 from tqdm.auto import tqdm
 
+from vunet_gym.envs.constants import V_MAX, W_MAX
 from vunet_gym.envs.lens import fisheye_directions
 from vunet_gym.files import atomic_path
 from vunet_gym.models.dnet import DNet
 from vunet_gym.models.floornet import FloorNetModel
-from vunet_gym.models.footprint import floor_points
+from vunet_gym.models.footprint import floor_points, path_masks
 from vunet_gym.models.gonet import NZ, Discriminator, GONetModel
 from vunet_gym.models.snet import SNet
 from vunet_gym.models.warp import identity_grid
@@ -476,22 +477,50 @@ class FloorNetTrainConfig(TrainConfig):
     a footprint's lowest pixel is decided; ``edges``: which edges, ``"label"`` every one,
     ``"people"`` only those at people's discs (items with ``"person"`` masks). ``transplant``:
     the share of frames whose floor on one side of a random ground line is another frame's
-    floor (:func:`~vunet_gym.training.floor_transplant.transplant_floor`)."""
+    floor (:func:`~vunet_gym.training.floor_transplant.transplant_floor`).
+    ``footprint_weight``: weight of a second loss on what the floor shield decides from the
+    maps (:func:`footprint_loss`; 0: none)."""
 
     flip: bool = True
     near_weight: float = 0.0
     edge_weight: float = 0.0
     edges: str = "label"
     transplant: float = 0.0
+    footprint_weight: float = 0.0
 
     def __post_init__(self) -> None:
         if self.edges not in EDGES:
             raise ValueError(f"edges must be one of {EDGES}, got {self.edges!r}")
+        if not self.footprint_weight >= 0.0:
+            raise ValueError(f"footprint_weight must be >= 0, got {self.footprint_weight}")
 
 
 NEAR_RANGE = 1.5  # metres: FloorNetTrainConfig.near_weight's region
 EDGE_PX = 2  # pixels: FloorNetTrainConfig.edge_weight's band either side of a label edge
 EDGES = ("label", "people")  # FloorNetTrainConfig.edges
+FOOTPRINT_TWISTS = np.array([(v, w) for v in (V_MAX, V_MAX / 2, V_MAX / 4)
+                             for w in (-W_MAX, -W_MAX / 2, 0.0, W_MAX / 2, W_MAX)])
+"""(15, 2) [v m/s, omega rad/s]: the held twists whose footprints :func:`footprint_loss` scores
+(forward at full, half and quarter speed, straight and turning both ways: a set that horizontal
+flips map onto itself)."""
+
+
+def footprint_loss(logits: torch.Tensor, floor: torch.Tensor, valid: torch.Tensor,
+                   masks: torch.Tensor) -> torch.Tensor:
+    """Binary cross-entropy of the shield's question, "is this footprint all floor?": for every
+    footprint ``masks`` (M, K, P) bool over P chosen pixels (map k's footprint of held twist m),
+    the lowest of ``logits`` (N, K, P) over its valid pixels against the lowest label there
+    (``floor`` (N, K, P) in {0, 1}, ``valid`` (N, K, P) bool); footprints with no valid pixel
+    are left out. The minimum is what the floor shield thresholds, so one low pixel in a free
+    footprint (a false stop) and one high pixel on an obstacle (a miss) each cost as much as
+    the whole footprint does."""
+    inside = masks[None] & valid[:, None]  # (N, M, K, P)
+    seen = inside.any(dim=-1)
+    if not seen.any():
+        return logits.sum() * 0.0
+    low = torch.where(inside, logits[:, None], torch.inf).amin(dim=-1)
+    truth = torch.where(inside, floor[:, None], 1.0).amin(dim=-1)
+    return F.binary_cross_entropy_with_logits(low[seen], truth[seen])
 
 
 def floor_iou(probabilities: torch.Tensor, floor: torch.Tensor, valid: torch.Tensor,
@@ -543,6 +572,10 @@ def train_floornet(model: FloorNetModel, train: Dataset, val: Dataset,
     near = torch.from_numpy(down & (np.hypot(points[..., 0], points[..., 1]) < NEAR_RANGE))
     near = near.float().to(config.device)
     weight = 1.0 + config.near_weight * near
+    if config.footprint_weight:  # the footprints, on the P pixels any of them covers
+        masks = torch.from_numpy(path_masks(FOOTPRINT_TWISTS, model.steps, size=size)).flatten(2)
+        pixels = masks.any(dim=0).any(dim=0).nonzero()[:, 0]
+        masks, pixels = masks[..., pixels].to(config.device), pixels.to(config.device)
     opt = torch.optim.Adam(model.parameters(), lr=config.lr)
 
     def logits_of(batch: Batch) -> torch.Tensor:
@@ -571,10 +604,16 @@ def train_floornet(model: FloorNetModel, train: Dataset, val: Dataset,
             around = batch["person"] if config.edges == "people" else None
             w = w + config.edge_weight * near * label_edges(floor, valid, around=around)
         loss = (per_pixel * w).sum() / w.sum().clamp_min(1.0)
+        terms = {"bce": _num(loss)}
+        if config.footprint_weight:
+            fp = footprint_loss(*(t.flatten(2)[..., pixels]
+                                  for t in (logits.float(), floor, valid)), masks)
+            loss = loss + config.footprint_weight * fp
+            terms["footprint"] = _num(fp)
         opt.zero_grad()
         loss.backward()
         opt.step()
-        return {"bce": _num(loss)}
+        return terms
 
     def validate() -> float:
         inter = union = 0.0

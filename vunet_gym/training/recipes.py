@@ -212,7 +212,8 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
                 width: int | None = None, epochs: int = 10, gan_epochs: int | None = None,
                 batch_size: int = 80, max_steps_per_epoch: int | None = None, lr: float = 1e-4,
                 bf16: bool | None = None, seed: int = 0, transplant: float = 0.0,
-                edge_weight: float = 0.0, edges: str = "label", progress: bool = True,
+                edge_weight: float = 0.0, edges: str = "label", full_res: bool = False,
+                footprint_weight: float = 0.0, progress: bool = True,
                 restart: bool = False) -> dict[str, Any]:
     """Train ``name`` (see the module docstring), save its weights and card; returns the card.
     ``weights_dir`` None: ``RUNS/weights``; ``width`` None: ``GONET_WIDTH`` for gonet,
@@ -223,7 +224,10 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
     ``edge_weight`` (the FloorNets): the extra loss weight of the label's edges near the robot
     (:class:`~vunet_gym.training.loops.FloorNetTrainConfig`; 0: none); ``edges``
     (floornet-future): which edges, ``"label"`` every one, ``"people"`` those at people's discs
-    (the data's people positions).
+    (the data's people positions); ``full_res`` (the FloorNets): a decoder that reaches the
+    input's resolution (:class:`~vunet_gym.models.floornet.FloorNetModel`);
+    ``footprint_weight`` (the FloorNets): the weight of the loss on the footprints' lowest
+    pixels (:func:`~vunet_gym.training.loops.footprint_loss`; 0: none).
     A rerun resumes from ``RUNS/NAME``'s checkpoints if its settings match (else ValueError
     naming them); ``restart`` starts afresh."""
     if name not in NAMES:
@@ -231,11 +235,13 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
     weights_dir = default_weights_dir(runs) if weights_dir is None else Path(weights_dir)
     if gan_epochs is not None and name != "gonet":
         raise ValueError(f"gan_epochs applies to gonet only (its GAN stage), not to {name!r}")
-    for option, value in (("transplant", transplant), ("edge_weight", edge_weight)):
+    for option, value in (("transplant", transplant), ("edge_weight", edge_weight),
+                          ("full_res", full_res), ("footprint_weight", footprint_weight)):
         if value and name not in ("floornet", "floornet-future"):
             raise ValueError(f"{option} applies to floornet and floornet-future, not to {name!r}")
-    if not edge_weight >= 0.0:
-        raise ValueError(f"edge_weight must be >= 0, got {edge_weight}")
+    for option, value in (("edge_weight", edge_weight), ("footprint_weight", footprint_weight)):
+        if not value >= 0.0:
+            raise ValueError(f"{option} must be >= 0, got {value}")
     if edges not in EDGES:
         raise ValueError(f"edges must be one of {EDGES}, got {edges!r}")
     if edges == "people" and (name != "floornet-future" or not edge_weight):
@@ -252,6 +258,8 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
                   bf16=bf16, max_steps_per_epoch=max_steps_per_epoch, progress=progress,
                   resume=not restart, device=device)
     identity = {"name": name, "data": str(Path(data).resolve()), "width": width}
+    if full_res:
+        identity["full_res"] = True
     path = weights_file(name, weights_dir)
     if name in SNET_FAMILY:
         kinds = ["gs2"]
@@ -272,8 +280,9 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
             [FloorFrames.from_episodes(data, k, s, stride) for k, stride in FLOOR_KINDS.items()]
             + [_cached_futures(out_dir, vunet, vunet_file, data, s, progress)])
             for s in ("train", "val"))
-        model = FloorNetModel(width, 128)
+        model = FloorNetModel(width, 128, full_res=full_res)
         config = FloorNetTrainConfig(**common, transplant=transplant, edge_weight=edge_weight,
+                                     footprint_weight=footprint_weight,
                                      identity=identity | {
             "kinds": kinds, "frames": len(train), "vunet": weights_digest(vunet_file)})
         results = {"floornet": train_floornet(model, train, val, config)}
@@ -285,9 +294,10 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
         train, val = (ConcatDataset([FutureFloor.from_episodes(
             data, k, s, FUTURE_STEPS + 1, stride, people=edges == "people" and s == "train")
             for k, stride in FUTURE_FLOOR_KINDS.items()]) for s in ("train", "val"))
-        model = FloorNetModel(width, 128, frames=2, steps=FUTURE_STEPS + 1)
+        model = FloorNetModel(width, 128, frames=2, steps=FUTURE_STEPS + 1, full_res=full_res)
         config = FloorNetTrainConfig(**common, near_weight=FUTURE_FLOOR_NEAR_WEIGHT,
                                      transplant=transplant, edge_weight=edge_weight, edges=edges,
+                                     footprint_weight=footprint_weight,
                                      identity=identity | {"kinds": kinds, "frames": len(train)})
         results = {"floornet": train_floornet(model, train, val, config)}
         card = _card(name, data, kinds, results, config, len(train))
