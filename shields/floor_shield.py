@@ -1,6 +1,7 @@
 """``FloorShield``: the camera-only shield on one-shot future floor maps and the robot's geometry.
 
-One FloorNet pass per decision (the two-frame variant, ``vunet-gym train floornet-future``) maps
+One FloorNet pass per decision (the two-frame variant: ``vunet-gym train floornet-future-wide``
+for multi-path, ``floornet-future`` for early warning, ``FLOOR_WEIGHTS``) maps
 the floor that is drivable now and 1 .. H control periods from now, all in the current view's
 pixels: the people's motion is learned, the robot's own motion is not an input. Each candidate
 row (a twist held for H periods) is then pure geometry
@@ -44,7 +45,13 @@ from vunet_gym.models.footprint import FOOTPRINT_MARGIN, LOOKAHEAD, path_masks
 from vunet_gym.shields.base import Entry, PredictionError, Shield
 from vunet_gym.shields.vunet_shield import _pretrained
 
-WEIGHTS = "floornet-future"  # the shipped weights' file stem
+FLOOR_WEIGHTS = {"multipath": "floornet-future-wide", "early_warning": "floornet-future"}
+"""The shipped FloorNet-future of each mode (weights file stems), chosen on the validation
+buildings (docs/experiments.md, sessions 24-25). Multi-path, 10 episodes per cell, Static /
+Pedestrians: width 24 let 2 / 2 reckless charges hit, at 23.5 / 8.3 % careful false stops,
+against 3 / 4 at 27.1 / 13.6 % at width 16; early warning, 20 per cell, Static / Pedestrians,
+at p_min 0.8: width 24 stopped the careful driver on 42.4 / 28.6 % of its steps, against 40.2 /
+12.7 % at width 16."""
 FLOOR_P_MIN = {"multipath": 0.8, "early_warning": 0.7}
 """The default threshold of each mode, chosen on the validation buildings (docs/experiments.md).
 Multi-path, on the operating curve (careful and reckless drivers, 6 episodes per scenario,
@@ -98,8 +105,8 @@ class FloorShield(Shield):
 
     Args:
         env, mode, and the keyword arguments of :class:`~vunet_gym.shields.base.Shield`.
-        floornet: a :class:`FutureFloorEstimator`; None loads the shipped
-            ``floornet-future`` weights.
+        floornet: a :class:`FutureFloorEstimator`; None loads the shipped weights of ``mode``
+            (``FLOOR_WEIGHTS``).
         lookahead: metres of floor beyond each period's travel that must be free.
         p_min: the traversable-probability threshold; None: ``FLOOR_P_MIN`` of ``mode``.
         keep_reach: multi-path: slowed proposals keep the proposal's reach (module docstring);
@@ -122,7 +129,8 @@ class FloorShield(Shield):
         super().__init__(env, mode, p_min=p_min, **shield_kwargs)  # (refuses an unknown mode)
         if not lookahead >= 0.0:
             raise ValueError(f"lookahead must be >= 0 m, got {lookahead}")
-        self.floornet = _pretrained("FloorNet", WEIGHTS) if floornet is None else floornet
+        self.floornet = (_pretrained("FloorNet", FLOOR_WEIGHTS[mode]) if floornet is None
+                         else floornet)
         if self.floornet.steps < self.horizon + 1:
             raise ValueError(f"horizon {self.horizon} needs a FloorNet of >= {self.horizon + 1} "
                              f"maps; this one gives {self.floornet.steps}")

@@ -14,7 +14,12 @@ from vunet_gym.envs.constants import CAMERA_HEIGHT, CONTROL_PERIOD
 from vunet_gym.envs.lens import project_fisheye
 from vunet_gym.models.floornet import FloorNetModel
 from vunet_gym.models.footprint import path_masks, swept_masks
-from vunet_gym.shields.floor_shield import FLOOR_P_MIN, FloorShield, path_probabilities
+from vunet_gym.shields.floor_shield import (
+    FLOOR_P_MIN,
+    FLOOR_WEIGHTS,
+    FloorShield,
+    path_probabilities,
+)
 from vunet_gym.shields.registry import default_p_min
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
@@ -121,6 +126,15 @@ def test_the_shield_slows_a_proposal_down_before_the_obstacle():
         FloorShield(env, floornet=StubFloorNet(maps_with_obstacle(2.0)), lookahead=-0.1)
     with pytest.raises(ValueError, match="maps"):
         FloorShield(env, floornet=StubFloorNet(maps_with_obstacle(2.0)), horizon=5)
+    env.close()
+
+
+def test_each_mode_loads_its_own_shipped_net():
+    env = gym.make("vunet_gym/Static-v0", buildings=[3], max_episode_steps=5)
+    for mode, width in (("multipath", 24), ("early_warning", 16)):
+        net = FloorShield(env, mode=mode).floornet
+        assert FLOOR_WEIGHTS[mode].startswith("floornet-future")
+        assert net.model.config["width"] == width and net.steps == 5
     env.close()
 
 

@@ -71,7 +71,7 @@ class Nets:
     vunet: VUNet
     gonet: GONet
     floornet: FloorNet
-    future: FloorNet  # the two-frame FloorNet of the floor shield
+    futures: dict[str, FloorNet]  # the floor shield's two-frame FloorNet of each mode
     weights: str
     runtime: rt.Runtime
 
@@ -83,22 +83,25 @@ class Nets:
 def _nets(width: int | None, runtime: rt.Runtime) -> Nets:
     """The shipped nets (``width`` None, if present; else the API's default width) or random-init
     nets of ``width`` (seeded: the same on every runtime), at ``runtime``'s precision."""
+    from vunet_gym.shields.floor_shield import FLOOR_WEIGHTS
+
     precision = runtime.precision
     if width is None:
         try:
             return Nets(VUNet.from_pretrained(precision=precision),
                         GONet.from_pretrained(precision=precision),
                         FloorNet.from_pretrained(precision=precision),
-                        FloorNet.from_pretrained(shipped_weights("floornet-future"),
-                                                 precision=precision), "shipped", runtime)
+                        {mode: FloorNet.from_pretrained(shipped_weights(FLOOR_WEIGHTS[mode]),
+                                                        precision=precision) for mode in MODES},
+                        "shipped", runtime)
         except FileNotFoundError:
             pass
     torch.manual_seed(0)
     size = {} if width is None else {"width": width}
     future = FloorNetModel(width or FLOORNET_WIDTH, 128, frames=2, steps=5)
     return Nets(VUNet(**size, precision=precision), GONet(**size, precision=precision),
-                FloorNet(**size, precision=precision), FloorNet(future, precision=precision),
-                "random-init", runtime)
+                FloorNet(**size, precision=precision),
+                dict.fromkeys(MODES, FloorNet(future, precision=precision)), "random-init", runtime)
 
 
 class Entry(NamedTuple):
@@ -119,7 +122,7 @@ def _vunet_shield(estimator: str) -> Callable[..., Any]:
 def _floor_shield(env, mode: str, nets: Nets, **kw: Any) -> Any:
     from vunet_gym.shields import FloorShield
 
-    return FloorShield(env, mode=mode, floornet=nets.future, **kw)
+    return FloorShield(env, mode=mode, floornet=nets.futures[mode], **kw)
 
 
 SHIELDS: dict[str, Entry] = {"": Entry("GONet", _vunet_shield("gonet")),
@@ -290,7 +293,7 @@ def bench_shield(decisions: int = 30, naive_decisions: int = 10, width: int | No
         result |= {k: v for k, v in eager.items() if k != "verdicts"} | lazy
         result |= {"agreement": agreement, "max_prob_diff_fp32": diff}
         if runtime.name != "onnxruntime" and rt.onnxruntime_available():
-            ort = Nets(nets.vunet, nets.gonet, nets.floornet, nets.future, nets.weights,
+            ort = Nets(nets.vunet, nets.gonet, nets.floornet, nets.futures, nets.weights,
                        rt.Runtime("onnxruntime", "fp32"))
             some = frames[:warm + naive_decisions]
             alt = _time_entries(env, ort, some, warm, lazy=False)

@@ -216,7 +216,8 @@ def build_parser() -> argparse.ArgumentParser:
                        "gonet, gonet-t (GONet-t's LSTM classifier on the trained gonet), "
                        "floornet (the dense drivable-floor estimator, on real frames and VUNet's "
                        "predictions), floornet-future (two frames -> the floor now and 4 periods "
-                       "ahead, in the current view), or a baseline of Tables I/II")
+                       "ahead, in the current view; floornet-future-wide: the same at width 24, "
+                       "the floor shield's multi-path net), or a baseline of Tables I/II")
     train.add_argument("--data", default="data", help="data set folder (default: data)")
     train.add_argument("--runs", default="runs", help="checkpoints and TensorBoard logs go in "
                        "RUNS/NAME (default: runs)")

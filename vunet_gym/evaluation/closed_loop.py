@@ -43,7 +43,7 @@ from vunet_gym.shields.registry import default_p_min, make_shielded_env
 
 SHIELD_NAMES = ("none", "floor", "vunet", "vunet-gonet", "depth", "oracle")  # the default grid
 SHIELD_CHOICES = (*SHIELD_NAMES, "vunet-t")  # vunet-t: scored by GONet-t (`train gonet-t`)
-SCORER_OF = {"floor": ("floornet-future",), "vunet": ("vunet", "floornet"),
+SCORER_OF = {"floor": ("floornet-future", "floornet-future-wide"), "vunet": ("vunet", "floornet"),
              "vunet-gonet": ("vunet", "gonet"), "vunet-t": ("vunet", "gonet-t")}
 """The learned shields' shipped weights."""
 

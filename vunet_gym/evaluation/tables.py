@@ -22,8 +22,9 @@ folder (default: the shipped ones). Conventions:
   future floor maps each way (:mod:`vunet_gym.evaluation.floor_maps`).
 - Floor geometry: the target frame t's label footprint placed by geometry in frame t - k's view
   (the rectangle ahead of the pose the k commanded twists reach) and scored on FloorNet's map of
-  frame t - k (one-frame), or on the two-frame FloorNet's map of k periods ahead (future, when
-  ``floornet-future.safetensors`` is there, also at the floor shield's multi-path threshold
+  frame t - k (one-frame), or on the two-frame FloorNets' maps of k periods ahead (future:
+  ``floornet-future``, early warning's net; future-wide: ``floornet-future-wide``, multi-path's;
+  each when its weights are there, also at the floor shield's multi-path threshold
   ``FLOOR_P_MIN``); k = 0 is the real frame itself.
 """
 
@@ -113,6 +114,11 @@ def all_windows(episodes: list[dict]) -> Targets:
                                for t in range(2, len(ep["images"]))], k=1)
 
 
+FUTURE_WAYS = {"future": "floornet-future", "future-wide": "floornet-future-wide"}
+"""The two-frame FloorNets' rows of the geometry table and their weights file stems (early
+warning's and multi-path's nets: ``FLOOR_WEIGHTS``)."""
+
+
 class Models:
     """The weights of every row, loaded once from ``weights_dir``."""
 
@@ -124,8 +130,10 @@ class Models:
         self.gonet_t = GONet.from_pretrained(gonet_t) if gonet_t.is_file() else None
         floornet = self.dir / "floornet.safetensors"
         self.floornet = FloorNet.from_pretrained(floornet) if floornet.is_file() else None
-        future = self.dir / "floornet-future.safetensors"
-        self.floornet_future = FloorNet.from_pretrained(future) if future.is_file() else None
+        self.futures = {way: FloorNet.from_pretrained(self.dir / f"{stem}.safetensors")
+                        for way, stem in FUTURE_WAYS.items()
+                        if (self.dir / f"{stem}.safetensors").is_file()}
+        self.floornet_future = self.futures.get("future")
 
     def floor_traversability(self, images: np.ndarray) -> np.ndarray:
         """(N,) FloorNet's score of the one-bit label's footprint in uint8 frames (N, S, S, 3)."""
@@ -135,16 +143,15 @@ class Models:
         """(N,) scores of the label's footprint at frame t seen from frame t - k, by geometry:
         the rectangle ahead of the pose the k commanded twists reach, placed in frame t - k's
         view, on the one-frame FloorNet's map of frame t - k (``"one-frame"``) and on the
-        two-frame FloorNet's map of k periods ahead (``"future"``); each if its weights are
+        two-frame FloorNets' maps of k periods ahead (``FUTURE_WAYS``); each if its weights are
         there. ``targets`` are :func:`_targets` of ``k``."""
         masks = np.stack([label_mask(pose=tuple(pose_after_twists(tw))) for tw in targets.twists])
         now = targets.images[:, 1]  # frame t - k (images hold t-k-1 .. t)
         maps = {}
         if self.floornet is not None:
             maps["one-frame"] = self.floornet.floor(now)
-        if self.floornet_future is not None:
-            maps["future"] = self.floornet_future.future(targets.images[:, 0], now,
-                                                          targets.prev_twist)[:, k]
+        for way, net in self.futures.items():
+            maps[way] = net.future(targets.images[:, 0], now, targets.prev_twist)[:, k]
         return {name: footprint_scores(m[:, None], masks)[:, 0] for name, m in maps.items()}
 
     def _file(self, name: str) -> VUNet:
@@ -282,7 +289,7 @@ def evaluate(root: str, out: str, weights_dir: Path = WEIGHTS_DIR, per_class: in
         for k, t in by_k.items():
             for way, p in models.geometric_scores(t, k).items():
                 rows = {way: 0.5} | ({f"{way} (p > {p_shield:g})": p_shield}
-                                     if way == "future" else {})
+                                     if way in FUTURE_WAYS else {})
                 for row, p_min in rows.items():
                     results["floor_geometry"].setdefault(row, {}).setdefault(name, {})[k] = \
                         _accuracy(p, t.labels, p_min)

@@ -51,9 +51,12 @@ TRAIN_COMMANDS = {
     "gonet-t": "vunet-gym train gonet-t",
     "floornet": "vunet-gym train floornet",
     "floornet-future": "vunet-gym train floornet-future",
+    "floornet-future-wide": "vunet-gym train floornet-future-wide",
 }
 FLOORNET_WIDTH = 16
 """FloorNet's default width."""
+FLOORNET_WIDE_WIDTH = 24
+"""``floornet-future-wide``'s width: the floor shield's multi-path net (chosen on validation)."""
 GONET_BATCH = 64  # images per GONet forward pass in traversability()
 
 Precision = Literal["auto", "bf16", "fp32"]

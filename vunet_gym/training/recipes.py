@@ -29,6 +29,8 @@ replace them). DNet and GONet-t read the SNet and GONet they build on from the s
   ``FUTURE_FLOOR_KINDS`` stride-th frame of all four sets, against the simulator's future
   labels reprojected into the current view (:class:`~vunet_gym.datasets.readers.FutureFloor`),
   with the floor near the robot weighted up (``FUTURE_FLOOR_NEAR_WEIGHT``).
+  ``floornet-future-wide``: the same recipe at ``FLOORNET_WIDE_WIDTH`` channels, saved as
+  ``floornet-future-wide.safetensors`` (the floor shield's multi-path net).
 - ``gonet-t``: GONet-t, the LSTM classifier alone on the trained ``gonet``'s generator, inverse
   generator and discriminator (the authors' GONet-t shares them), on windows of
   ``GONET_T_WINDOW`` consecutive frames (every ``LABELLED_STRIDE``-th start, balanced on the
@@ -68,6 +70,7 @@ from vunet_gym.models.images import to_float, to_uint8
 from vunet_gym.models.inference import bf16_supported
 from vunet_gym.models.pretrained import (
     DEFAULT_WIDTH,
+    FLOORNET_WIDE_WIDTH,
     FLOORNET_WIDTH,
     GONET_WIDTH,
     FloorNet,
@@ -94,7 +97,8 @@ SNET_FAMILY = {"snet": "ed+s", "ed": "ed", "ed+gan": "ed+gan", "unet": "unet",
                "unet+gan": "unet+gan", "unet+s": "unet+s"}
 DNET_FAMILY = {"dnet": "unet+s+m", "dnet-ed+s+m": "ed+s+m", "dnet-unet+s": "unet+s",
                "dnet-ed+s": "ed+s"}
-NAMES = (*SNET_FAMILY, *DNET_FAMILY, "gonet", "gonet-t", "floornet", "floornet-future")
+FUTURE_FLOORNETS = ("floornet-future", "floornet-future-wide")
+NAMES = (*SNET_FAMILY, *DNET_FAMILY, "gonet", "gonet-t", "floornet", *FUTURE_FLOORNETS)
 FLOOR_KINDS = {"gs2": 1, "gs3": 4, "ped": 2}  # FloorNet's real frames: kind -> frame stride
 FUTURE_FLOOR_KINDS = {"gs2": 1, "gs3": 2, "gs3-moving": 1, "ped": 1}  # floornet-future's
 FUTURE_FLOOR_NEAR_WEIGHT = 3.0  # floornet-future: extra weight of the floor within 1.5 m
@@ -237,19 +241,20 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
         raise ValueError(f"gan_epochs applies to gonet only (its GAN stage), not to {name!r}")
     for option, value in (("transplant", transplant), ("edge_weight", edge_weight),
                           ("full_res", full_res), ("footprint_weight", footprint_weight)):
-        if value and name not in ("floornet", "floornet-future"):
+        if value and name not in ("floornet", *FUTURE_FLOORNETS):
             raise ValueError(f"{option} applies to floornet and floornet-future, not to {name!r}")
     for option, value in (("edge_weight", edge_weight), ("footprint_weight", footprint_weight)):
         if not value >= 0.0:
             raise ValueError(f"{option} must be >= 0, got {value}")
     if edges not in EDGES:
         raise ValueError(f"edges must be one of {EDGES}, got {edges!r}")
-    if edges == "people" and (name != "floornet-future" or not edge_weight):
+    if edges == "people" and (name not in FUTURE_FLOORNETS or not edge_weight):
         raise ValueError(f"edges='people' applies to floornet-future with an edge_weight > 0, "
                          f"not to {name!r} with edge_weight {edge_weight}")
     if width is None:
         width = {"gonet": GONET_WIDTH, "floornet": FLOORNET_WIDTH,
-                 "floornet-future": FLOORNET_WIDTH}.get(name, DEFAULT_WIDTH)
+                 "floornet-future": FLOORNET_WIDTH,
+                 "floornet-future-wide": FLOORNET_WIDE_WIDTH}.get(name, DEFAULT_WIDTH)
     torch.manual_seed(seed)
     out_dir = Path(runs) / name
     device = distributed.device()
@@ -289,7 +294,7 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
         card = _card(name, data, kinds, results, config, len(train))
         card["vunet"] = {"file": vunet_file.name, "sha256": weights_digest(vunet_file)}
         _save(FloorNet(model), path, card)
-    elif name == "floornet-future":
+    elif name in FUTURE_FLOORNETS:
         kinds = sorted(FUTURE_FLOOR_KINDS)
         train, val = (ConcatDataset([FutureFloor.from_episodes(
             data, k, s, FUTURE_STEPS + 1, stride, people=edges == "people" and s == "train")
