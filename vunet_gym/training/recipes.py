@@ -242,15 +242,16 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
     for option, value in (("transplant", transplant), ("edge_weight", edge_weight),
                           ("full_res", full_res), ("footprint_weight", footprint_weight)):
         if value and name not in ("floornet", *FUTURE_FLOORNETS):
-            raise ValueError(f"{option} applies to floornet and floornet-future, not to {name!r}")
+            raise ValueError(f"{option} applies to floornet, {', '.join(FUTURE_FLOORNETS)}, "
+                             f"not to {name!r}")
     for option, value in (("edge_weight", edge_weight), ("footprint_weight", footprint_weight)):
         if not value >= 0.0:
             raise ValueError(f"{option} must be >= 0, got {value}")
     if edges not in EDGES:
         raise ValueError(f"edges must be one of {EDGES}, got {edges!r}")
     if edges == "people" and (name not in FUTURE_FLOORNETS or not edge_weight):
-        raise ValueError(f"edges='people' applies to floornet-future with an edge_weight > 0, "
-                         f"not to {name!r} with edge_weight {edge_weight}")
+        raise ValueError(f"edges='people' applies to {', '.join(FUTURE_FLOORNETS)} with an "
+                         f"edge_weight > 0, not to {name!r} with edge_weight {edge_weight}")
     if width is None:
         width = {"gonet": GONET_WIDTH, "floornet": FLOORNET_WIDTH,
                  "floornet-future": FLOORNET_WIDTH,
