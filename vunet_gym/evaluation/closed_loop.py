@@ -39,11 +39,12 @@ from vunet_gym.evaluation.report import plot_results, results_markdown
 from vunet_gym.evaluation.shield_metrics import summarise
 from vunet_gym.files import write_json, write_text
 from vunet_gym.provenance import shipped_weights_digest, source_digest
+from vunet_gym.shields.floor_shield import FLOOR_WEIGHTS
 from vunet_gym.shields.registry import default_p_min, make_shielded_env
 
 SHIELD_NAMES = ("none", "floor", "vunet", "vunet-gonet", "depth", "oracle")  # the default grid
 SHIELD_CHOICES = (*SHIELD_NAMES, "vunet-t")  # vunet-t: scored by GONet-t (`train gonet-t`)
-SCORER_OF = {"floor": ("floornet-future", "floornet-future-wide"), "vunet": ("vunet", "floornet"),
+SCORER_OF = {"floor": tuple(sorted(FLOOR_WEIGHTS.values())), "vunet": ("vunet", "floornet"),
              "vunet-gonet": ("vunet", "gonet"), "vunet-t": ("vunet", "gonet-t")}
 """The learned shields' shipped weights."""
 

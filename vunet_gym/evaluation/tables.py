@@ -133,7 +133,6 @@ class Models:
         self.futures = {way: FloorNet.from_pretrained(self.dir / f"{stem}.safetensors")
                         for way, stem in FUTURE_WAYS.items()
                         if (self.dir / f"{stem}.safetensors").is_file()}
-        self.floornet_future = self.futures.get("future")
 
     def floor_traversability(self, images: np.ndarray) -> np.ndarray:
         """(N,) FloorNet's score of the one-bit label's footprint in uint8 frames (N, S, S, 3)."""
@@ -296,7 +295,8 @@ def evaluate(root: str, out: str, weights_dir: Path = WEIGHTS_DIR, per_class: in
     if models.floornet is not None:
         for name, kinds in (("gs2", ("gs2",)), ("people", ("gs3-moving", "ped"))):
             results["floor_map_iou"][name] = future_map_iou(
-                root, vunet, models.floornet, kinds, models.floornet_future, progress=progress)
+                root, vunet, models.floornet, kinds, models.futures.get("future"),
+                progress=progress)
     if synthesis:
         _figures(models, synth, out)
     files.write_json(os.path.join(out, "tables.json"), results)
