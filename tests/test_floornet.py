@@ -288,6 +288,31 @@ def test_train_future_floornet_recipe_on_generated_data(tiny_data, tmp_path):
     assert net.future(frame, frame, np.zeros(2)).shape == (1, 5, 128, 128)
 
 
+def test_a_people_head_reads_floor_under_a_person_as_blocked(tiny_data, tmp_path):
+    import torch
+
+    from vunet_gym.models.floornet import FloorNetModel
+    from vunet_gym.training.recipes import train_model
+
+    model = FloorNetModel(4, 128, frames=2, steps=5, people=True).eval()
+    x, twist = torch.randn(2, 6, 128, 128), torch.zeros(2, 2)
+    floor, person = model.parts(x, twist)
+    assert floor.shape == person.shape == (2, 5, 128, 128)
+    free = torch.sigmoid(model(x, twist))  # floor, and no person's disc there
+    assert torch.allclose(free, torch.sigmoid(floor) * torch.sigmoid(-person), atol=1e-5)
+    assert FloorNetModel(4, 128, frames=2, steps=5).parts(x, twist)[1] is None
+
+    card = train_model("floornet-future", tiny_data, runs=str(tmp_path / "runs"), width=4,
+                       epochs=1, batch_size=8, max_steps_per_epoch=2, lr=1e-3, people_head=True,
+                       progress=False)
+    net = FloorNet.from_pretrained(card["weights"])
+    assert net.model.config["people"] and net.model.people  # the card's architecture
+    frame = np.zeros((128, 128, 3), np.uint8)
+    assert net.future(frame, frame, np.zeros(2)).shape == (1, 5, 128, 128)
+    with pytest.raises(ValueError, match="people_head applies to floornet-future"):
+        train_model("floornet", tiny_data, runs=str(tmp_path / "runs"), people_head=True)
+
+
 def test_people_discs_from_the_stored_positions_are_never_floor_in_the_label(tiny_data):
     from vunet_gym.datasets.readers import episode_files, load_episode, person_discs
 

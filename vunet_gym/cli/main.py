@@ -81,7 +81,7 @@ def _train(args: argparse.Namespace) -> None:
                            transplant=args.transplant, edge_weight=args.edge_weight,
                            edges=args.edges, full_res=args.full_res,
                            footprint_weight=args.footprint_weight,
-                           restart=args.restart)
+                           people_head=args.people_head, restart=args.restart)
         if not distributed.is_main():
             return
     for stage, r in card["training"].items():
@@ -256,6 +256,10 @@ def build_parser() -> argparse.ArgumentParser:
                        help="floornet, floornet-future: weight of a second loss on the lowest "
                        "pixel of the robot's footprints along 15 held twists, the quantity the "
                        "floor shield thresholds (default: 0)")
+    train.add_argument("--people-head", action="store_true",
+                       help="floornet-future, floornet-future-wide: maps of people's discs beside "
+                       "the floor's, combined into the maps the shield reads (needs data "
+                       "generated with the people's positions; default: off)")
     train.add_argument("--batch-size", type=int, default=80, help="examples per step "
                        "(default: 80, the paper's)")
     train.add_argument("--max-steps", type=int, default=None,

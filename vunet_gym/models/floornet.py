@@ -14,6 +14,12 @@ bilinearly to S. With ``full_res`` the decoder goes one level further: the half-
 features, upsampled, meet the input itself (frames and twist planes) in two 3x3 layers of
 ``width // 2`` channels at S, so that the map's edges are placed from the pixels rather than
 interpolated (one half-resolution pixel spans 4-5 cm of floor at 0.8 m).
+
+With ``people`` the head has a second set of ``steps`` maps: the pixels whose floor lies in a
+person's disc (k periods ahead, as the floor maps). The forward pass returns the logits of
+"floor and no person there", ``sigmoid(floor) * (1 - sigmoid(person))``, so every consumer of
+the maps reads people more cautiously than walls, without the floor maps drawing every edge
+early; :meth:`FloorNetModel.parts` returns the two sets apart, for training.
 """
 
 from __future__ import annotations
@@ -30,6 +36,13 @@ def _block(in_ch: int, out_ch: int, stride: int) -> nn.Sequential:
                          nn.BatchNorm2d(out_ch), nn.ReLU(inplace=True))
 
 
+def free_logits(floor: torch.Tensor, person: torch.Tensor) -> torch.Tensor:
+    """logit(q), q = sigmoid(``floor``) * (1 - sigmoid(``person``)): "floor, and no person's
+    disc on it", of two logit tensors of one shape."""
+    log_q = (F.logsigmoid(floor) + F.logsigmoid(-person)).clamp_max(-1e-6)
+    return log_q - torch.log(-torch.expm1(log_q))
+
+
 class FloorNetModel(nn.Module):
     """Drivable-floor logits of front-lens frames (module docstring).
 
@@ -39,10 +52,11 @@ class FloorNetModel(nn.Module):
         frames: input frames, 1 (the current one) or 2 (previous and current, with the twist).
         steps: output maps, 1 (now) or H + 1 (now and 1 .. H periods ahead).
         full_res: decode to S with the input as the last skip (module docstring).
+        people: a second set of maps for people's discs (module docstring).
     """
 
     def __init__(self, width: int = 16, image_size: int = 128, frames: int = 1,
-                 steps: int = 1, full_res: bool = False) -> None:
+                 steps: int = 1, full_res: bool = False, people: bool = False) -> None:
         super().__init__()
         if image_size % 16:
             raise ValueError(f"image_size must be a multiple of 16, got {image_size}")
@@ -53,7 +67,9 @@ class FloorNetModel(nn.Module):
             self.config |= {"frames": frames, "steps": steps}
         if full_res:
             self.config["full_res"] = True
-        self.frames, self.steps = frames, steps
+        if people:
+            self.config["people"] = True
+        self.frames, self.steps, self.people = frames, steps, people
         chs = [width, 2 * width, 4 * width, 8 * width]
         in_ch = 3 * frames + (2 if frames > 1 else 0)
         self.down = nn.ModuleList([_block(in_ch, chs[0], 2)] + [
@@ -62,11 +78,21 @@ class FloorNetModel(nn.Module):
         self.up = nn.ModuleList(_block(chs[i + 1] + chs[i], chs[i], 1) for i in range(3))
         self.full = nn.Sequential(_block(chs[0] + in_ch, width // 2, 1),
                                   _block(width // 2, width // 2, 1)) if full_res else None
-        self.head = nn.Conv2d(width // 2 if full_res else chs[0], steps, 1)
+        self.head = nn.Conv2d(width // 2 if full_res else chs[0], steps * (2 if people else 1), 1)
 
     def forward(self, x: torch.Tensor, twist: torch.Tensor | None = None) -> torch.Tensor:
         """Logits (B, S, S) for ``steps`` 1, else (B, steps, S, S), of frames ``x``
-        (B, 3 * frames, S, S) and, for two frames, the measured ``twist`` (B, 2)."""
+        (B, 3 * frames, S, S) and, for two frames, the measured ``twist`` (B, 2); with
+        ``people``, of floor with no person's disc on it."""
+        floor, person = self.parts(x, twist)
+        if person is not None:
+            floor = free_logits(floor, person)
+        return floor[:, 0] if self.steps == 1 else floor
+
+    def parts(self, x: torch.Tensor,
+              twist: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """The floor logits and, with ``people``, the person-disc logits (else None), each
+        (B, steps, S, S) float32, of the inputs of :meth:`forward`."""
         if self.frames > 1:
             if twist is None:
                 raise ValueError("a two-frame FloorNet needs the measured twist (B, 2)")
@@ -88,4 +114,4 @@ class FloorNetModel(nn.Module):
             h = F.interpolate(h, size=x.shape[-2:], mode="bilinear", align_corners=False)
             logits = self.head(self.full(torch.cat((h, x), dim=1)))
         logits = logits.float()
-        return logits[:, 0] if self.steps == 1 else logits
+        return (logits[:, :self.steps], logits[:, self.steps:]) if self.people else (logits, None)

@@ -43,7 +43,7 @@ from vunet_gym.envs.constants import V_MAX, W_MAX
 from vunet_gym.envs.lens import fisheye_directions
 from vunet_gym.files import atomic_path
 from vunet_gym.models.dnet import DNet
-from vunet_gym.models.floornet import FloorNetModel
+from vunet_gym.models.floornet import FloorNetModel, free_logits
 from vunet_gym.models.footprint import floor_points, path_masks
 from vunet_gym.models.gonet import NZ, Discriminator, GONetModel
 from vunet_gym.models.snet import SNet
@@ -562,8 +562,10 @@ def train_floornet(model: FloorNetModel, train: Dataset, val: Dataset,
                    config: FloorNetTrainConfig) -> TrainResult:
     """Train FloorNet with per-pixel binary cross-entropy over the labelled pixels of the lens
     circle (pixels outside it are black in every frame and carry no label), every map of the
-    future variant alike. Validation: 1 - IoU of the floor (probability > 0.5) over the val
-    frames and maps, so lower is better."""
+    future variant alike; a model with ``people`` maps adds their cross-entropy against the
+    items' ``"person"`` masks, on the same pixels and weights. Validation: 1 - IoU of the floor
+    (probability > 0.5, with people's maps: of floor and no person) over the val frames and
+    maps, so lower is better."""
     model.to(config.device)
     size = model.config["image_size"]
     lens = torch.from_numpy(fisheye_directions(size)[1]).to(config.device)
@@ -582,6 +584,14 @@ def train_floornet(model: FloorNetModel, train: Dataset, val: Dataset,
         out = model(batch["image"], batch.get("twist"))
         return out[:, None] if out.ndim == 3 else out
 
+    def person_loss(person_logits: torch.Tensor, batch: Batch, w: torch.Tensor) -> torch.Tensor:
+        if "person" not in batch:
+            raise ValueError("a FloorNet with people's maps trains on items with 'person' "
+                             "masks (FutureFloor.from_episodes(..., people=True))")
+        per_pixel = F.binary_cross_entropy_with_logits(
+            person_logits, batch["person"].float(), reduction="none")
+        return (per_pixel * w).sum() / w.sum().clamp_min(1.0)
+
     def step(batch: Batch, gen: torch.Generator, _: int) -> dict[str, float]:
         batch = dict(batch)
         if config.flip:
@@ -597,17 +607,24 @@ def train_floornet(model: FloorNetModel, train: Dataset, val: Dataset,
             batch["image"] = transplant_floor(batch["image"], floor[:, 0] == 1, ground, gen,
                                               config.transplant, batch.get("twist"))
         with _autocast(config):
-            logits = logits_of(batch)
-        per_pixel = F.binary_cross_entropy_with_logits(logits.float(), floor, reduction="none")
+            logits, person = model.parts(batch["image"], batch.get("twist"))
+        per_pixel = F.binary_cross_entropy_with_logits(logits, floor, reduction="none")
         w = weight * valid
+        terms = {}
+        if person is not None:  # people's discs, on the floor's pixels and weights
+            people = person_loss(person, batch, w)
+            terms["person"] = _num(people)
+            logits = free_logits(logits, person)
         if config.edge_weight:
             around = batch["person"] if config.edges == "people" else None
             w = w + config.edge_weight * near * label_edges(floor, valid, around=around)
         loss = (per_pixel * w).sum() / w.sum().clamp_min(1.0)
-        terms = {"bce": _num(loss)}
+        terms["bce"] = _num(loss)
+        if person is not None:
+            loss = loss + people
         if config.footprint_weight:
             fp = footprint_loss(*(t.flatten(2)[..., pixels]
-                                  for t in (logits.float(), floor, valid)), masks)
+                                  for t in (logits, floor, valid)), masks)
             loss = loss + config.footprint_weight * fp
             terms["footprint"] = _num(fp)
         opt.zero_grad()

@@ -217,7 +217,7 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
                 batch_size: int = 80, max_steps_per_epoch: int | None = None, lr: float = 1e-4,
                 bf16: bool | None = None, seed: int = 0, transplant: float = 0.0,
                 edge_weight: float = 0.0, edges: str = "label", full_res: bool = False,
-                footprint_weight: float = 0.0, progress: bool = True,
+                footprint_weight: float = 0.0, people_head: bool = False, progress: bool = True,
                 restart: bool = False) -> dict[str, Any]:
     """Train ``name`` (see the module docstring), save its weights and card; returns the card.
     ``weights_dir`` None: ``RUNS/weights``; ``width`` None: ``GONET_WIDTH`` for gonet,
@@ -231,7 +231,10 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
     (the data's people positions); ``full_res`` (the FloorNets): a decoder that reaches the
     input's resolution (:class:`~vunet_gym.models.floornet.FloorNetModel`);
     ``footprint_weight`` (the FloorNets): the weight of the loss on the footprints' lowest
-    pixels (:func:`~vunet_gym.training.loops.footprint_loss`; 0: none).
+    pixels (:func:`~vunet_gym.training.loops.footprint_loss`; 0: none); ``people_head``
+    (floornet-future): maps of people's discs beside the floor's, trained on the data's people
+    positions, which the net's maps combine with the floor's
+    (:class:`~vunet_gym.models.floornet.FloorNetModel`).
     A rerun resumes from ``RUNS/NAME``'s checkpoints if its settings match (else ValueError
     naming them); ``restart`` starts afresh."""
     if name not in NAMES:
@@ -249,6 +252,9 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
             raise ValueError(f"{option} must be >= 0, got {value}")
     if edges not in EDGES:
         raise ValueError(f"edges must be one of {EDGES}, got {edges!r}")
+    if people_head and name not in FUTURE_FLOORNETS:
+        raise ValueError(f"people_head applies to {', '.join(FUTURE_FLOORNETS)}, not to "
+                         f"{name!r}")
     if edges == "people" and (name not in FUTURE_FLOORNETS or not edge_weight):
         raise ValueError(f"edges='people' applies to {', '.join(FUTURE_FLOORNETS)} with an "
                          f"edge_weight > 0, not to {name!r} with edge_weight {edge_weight}")
@@ -266,6 +272,8 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
     identity = {"name": name, "data": str(Path(data).resolve()), "width": width}
     if full_res:
         identity["full_res"] = True
+    if people_head:
+        identity["people_head"] = True
     path = weights_file(name, weights_dir)
     if name in SNET_FAMILY:
         kinds = ["gs2"]
@@ -298,9 +306,11 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
     elif name in FUTURE_FLOORNETS:
         kinds = sorted(FUTURE_FLOOR_KINDS)
         train, val = (ConcatDataset([FutureFloor.from_episodes(
-            data, k, s, FUTURE_STEPS + 1, stride, people=edges == "people" and s == "train")
+            data, k, s, FUTURE_STEPS + 1, stride,
+            people=(edges == "people" or people_head) and s == "train")
             for k, stride in FUTURE_FLOOR_KINDS.items()]) for s in ("train", "val"))
-        model = FloorNetModel(width, 128, frames=2, steps=FUTURE_STEPS + 1, full_res=full_res)
+        model = FloorNetModel(width, 128, frames=2, steps=FUTURE_STEPS + 1, full_res=full_res,
+                              people=people_head)
         config = FloorNetTrainConfig(**common, near_weight=FUTURE_FLOOR_NEAR_WEIGHT,
                                      transplant=transplant, edge_weight=edge_weight, edges=edges,
                                      footprint_weight=footprint_weight,
