@@ -69,6 +69,41 @@ def test_close_calls_are_the_shielded_reckless_drivers_frames(tmp_path):
         assert f.attrs["kind"] == "close"
 
 
+def test_doorway_episodes_drive_through_a_door_onto_another_floor(tmp_path):
+    """Each ``doorway`` episode starts before a door and crosses into a room whose floor is of
+    another material, through the gap (the straight segment clears every wall), and most end
+    at their goal there (the careful driver detours around furniture in a few)."""
+    from vunet_gym.datasets.generate import doorway_crossing, room_at
+    from vunet_gym.envs.building import generate_building
+    from vunet_gym.envs.constants import ROBOT_RADIUS
+
+    plan = generate_building(3)
+    start, heading, goal = doorway_crossing(plan, np.random.default_rng(0))
+    a, b = room_at(plan, start), room_at(plan, goal)
+    assert a >= 0 and b >= 0 and a != b
+    assert plan.rooms[a].floor_material != plan.rooms[b].floor_material
+    way = np.array([np.cos(heading), np.sin(heading)])
+    assert np.allclose((goal - start) / np.linalg.norm(goal - start), way)
+    line = start + np.linspace(0, 1, 100)[:, None] * (goal - start)
+    assert plan.free_clearance(line).min() >= ROBOT_RADIUS + 0.05
+
+    steps = 40
+    generate(GenConfig("doorway", str(tmp_path), episodes=3, steps=steps, buildings=4),
+             progress=False)
+    files = sorted((tmp_path / "doorway").glob("*.h5"))
+    assert files
+    at_goal = 0
+    for path in files:
+        ep = load_episode(str(path))
+        plan = generate_building(int(read_episode_attrs(str(path))["building"]))
+        rooms = [room_at(plan, xy) for xy in ep["pose"][:, :2]]
+        assert rooms[-1] != rooms[0] >= 0, path.name  # through the door
+        assert plan.rooms[rooms[-1]].floor_material != plan.rooms[rooms[0]].floor_material
+        assert not ep["collision"].any()
+        at_goal += len(ep["images"]) < steps
+    assert at_goal >= 1
+
+
 def test_splits_are_by_building_disjoint_and_reproducible():
     s = building_splits(3, 40)
     assert s == building_splits(3, 40)

@@ -311,6 +311,8 @@ def test_a_people_head_reads_floor_under_a_person_as_blocked(tiny_data, tmp_path
     assert net.future(frame, frame, np.zeros(2)).shape == (1, 5, 128, 128)
     with pytest.raises(ValueError, match="people_head applies to floornet-future"):
         train_model("floornet", tiny_data, runs=str(tmp_path / "runs"), people_head=True)
+    with pytest.raises(ValueError, match="extra_kinds applies to floornet-future"):
+        train_model("floornet", tiny_data, runs=str(tmp_path / "runs"), extra_kinds=("ped",))
 
 
 def test_people_discs_from_the_stored_positions_are_never_floor_in_the_label(tiny_data):

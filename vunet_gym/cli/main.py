@@ -39,7 +39,8 @@ def _demo(args: argparse.Namespace) -> None:
     print(f"views: {s['views_png']}")
 
 
-DEFAULT_EPISODES = {"gs2": 120, "gs3": 80, "gs3-moving": 40, "ped": 40, "close": 40}
+DEFAULT_EPISODES = {"gs2": 120, "gs3": 80, "gs3-moving": 40, "ped": 40, "close": 40,
+                    "doorway": 400}
 
 
 def _generate(args: argparse.Namespace) -> None:
@@ -81,7 +82,9 @@ def _train(args: argparse.Namespace) -> None:
                            transplant=args.transplant, edge_weight=args.edge_weight,
                            edges=args.edges, full_res=args.full_res,
                            footprint_weight=args.footprint_weight,
-                           people_head=args.people_head, restart=args.restart)
+                           people_head=args.people_head,
+                           extra_kinds=tuple(args.extra_kinds.split(",")) if args.extra_kinds
+                           else (), restart=args.restart)
         if not distributed.is_main():
             return
     for stage, r in card["training"].items():
@@ -181,7 +184,8 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("kind", choices=list(DEFAULT_EPISODES),
                      help="gs2: robot moving in static buildings; gs3: fixed robot watching "
                      "people; gs3-moving: robot moving among people; ped: people crossing; "
-                     "close: close calls, a reckless driver held by the floor shield")
+                     "close: close calls, a reckless driver held by the floor shield; "
+                     "doorway: a careful driver through doors between rooms of unlike floors")
     gen.add_argument("--out", required=True, help="data set folder (episodes go in OUT/KIND/)")
     gen.add_argument("--episodes", type=int, default=None,
                      help=f"episodes (default per kind: {DEFAULT_EPISODES})")
@@ -260,6 +264,9 @@ def build_parser() -> argparse.ArgumentParser:
                        help="floornet-future, floornet-future-wide: maps of people's discs beside "
                        "the floor's, combined into the maps the shield reads (needs data "
                        "generated with the people's positions; default: off)")
+    train.add_argument("--extra-kinds", default=None, metavar="KIND[,KIND]",
+                       help="floornet-future, floornet-future-wide: also train on every training "
+                       "frame of these data kinds (e.g. doorway; validation unchanged)")
     train.add_argument("--batch-size", type=int, default=80, help="examples per step "
                        "(default: 80, the paper's)")
     train.add_argument("--max-steps", type=int, default=None,

@@ -13,7 +13,13 @@ Kinds (each a sequence of frames at the 1/3 s control period):
   away at close range, where the shield's maps fail (docs/experiments.md, session 16). Its
   frames depend on the floor shield's weights and runtime at generation time (not recorded in
   the files: regenerate it into a new folder after retraining FloorNet-future); the labels, as
-  everywhere, are the simulator's.
+  everywhere, are the simulator's;
+- ``doorway``: doorways between rooms, every room with its own floor material: the evaluation's
+  careful driver starts 0.3-1.5 m before a door, facing through it, its goal 1-2 m into the
+  next room, and the episode ends at the goal (static buildings). FloorNet-future reads a floor
+  of another material past a threshold as not floor 5-20x as often as floor elsewhere, and the
+  floor shield holds careful drivers there (docs/experiments.md, sessions 19-26); in the other
+  kinds such frames are about 3 % of the free ones.
 
 Storage: one HDF5 file per episode, ``DIR/<kind>/<kind>_<index>.h5`` (``<kind>_s<seed>_<index>.h5``
 for a seed other than 0), with datasets ``images`` (T,128,128,3) uint8, ``twist`` (T,2) commanded
@@ -47,12 +53,13 @@ from tqdm import tqdm
 
 from vunet_gym.backends import make_backend, require_dir
 from vunet_gym.datasets.splits import KINDS, SPLITS, building_splits
+from vunet_gym.envs.constants import ROBOT_RADIUS
 from vunet_gym.files import atomic_path, is_temp, remove_stale_temps, write_json
 
 _ENV = {"gs2": "Static", "gs3": "Pedestrians", "gs3-moving": "Pedestrians", "ped": "Crossing",
-        "close": "Static"}
+        "close": "Static", "doorway": "Static"}
 _DRIVER = {"gs2": "joypad", "gs3": None, "gs3-moving": "joypad", "ped": "noisy",
-           "close": "reckless"}
+           "close": "reckless", "doorway": "careful"}
 _SHIELDED = ("close",)  # kinds driven through the floor shield (multi-path)
 
 
@@ -124,6 +131,8 @@ def record_episode(cfg: GenConfig, index: int) -> dict:
     near_drop = np.random.default_rng(seed).random() < 0.3
     if cfg.kind == "gs2" and env.unwrapped.plan.drops and near_drop:
         obs, info = _start_near_drop(env, np.random.default_rng(seed + 1))
+    if cfg.kind == "doorway":
+        obs, info = _start_at_doorway(env, np.random.default_rng(seed + 1))
     style = _DRIVER[cfg.kind]
     if style is None:
         driver = None
@@ -134,6 +143,7 @@ def record_episode(cfg: GenConfig, index: int) -> dict:
     frames: dict[str, list] = {k: [] for k in ("images", "twist", "odom_twist", "pose",
                                                "traversable", "floor", "free_distance",
                                                "people", "collision", "fall", "depth")}
+    at_goal = False  # doorway episodes end at their goal
     for t in range(cfg.steps):
         frames["images"].append(obs["image"])
         if cfg.depth:
@@ -145,7 +155,7 @@ def record_episode(cfg: GenConfig, index: int) -> dict:
         frames["people"].append(info["people"])
         frames["collision"].append(info["collision"])
         frames["fall"].append(info["fall"])
-        ended = info["collision"] or info["fall"] or t == cfg.steps - 1
+        ended = info["collision"] or info["fall"] or at_goal or t == cfg.steps - 1
         if ended:
             frames["twist"].append(np.zeros(2, np.float32))
             frames["odom_twist"].append(np.zeros(2, np.float32))
@@ -155,6 +165,7 @@ def record_episode(cfg: GenConfig, index: int) -> dict:
         frames["twist"].append(info["twist_cmd"])
         frames["odom_twist"].append(info["odom_twist"])
         if terminated and not (info["collision"] or info["fall"]):  # reached the goal: new one
+            at_goal = cfg.kind == "doorway"
             env.unwrapped.goal = env.unwrapped.sample_goal(info["pose"][:2])
     path = episode_path(cfg, index)
     _write_episode(path, frames, {"building": building, "split": splits[building],
@@ -176,6 +187,54 @@ def _start_near_drop(env, rng: np.random.Generator) -> tuple[dict, dict]:
             return world.place_robot(xy[0], xy[1], float(rng.uniform(-np.pi, np.pi)))
     x, y, yaw = world.pose
     return world.place_robot(x, y, yaw)
+
+
+def room_at(plan, xy: np.ndarray) -> int:
+    """Index of the room of ``plan`` whose rectangle holds the point ``xy`` (2,) [m], else -1."""
+    for i, r in enumerate(plan.rooms):
+        if r.x0 <= xy[0] < r.x1 and r.y0 <= xy[1] < r.y1:
+            return i
+    return -1
+
+
+DOOR_STEP = 0.05  # metres between the points checked along a doorway crossing
+
+
+def doorway_crossing(plan, rng: np.random.Generator, tries: int = 2000
+                     ) -> tuple[np.ndarray, float, np.ndarray] | None:
+    """A straight drive through a door of ``plan``: (start (2,) [m], heading [rad], goal (2,)
+    [m]), the start 0.3-1.5 m before the next room's rectangle, the goal 1-2 m into it, the
+    segment between them at least ``ROBOT_RADIUS`` + 5 cm from obstacles and drop-offs
+    everywhere (so it passes through a door, not a wall); None if ``tries`` draws find none."""
+    for _ in range(tries):
+        start = plan.sample_free(rng, 0.3)
+        heading = float(rng.uniform(-np.pi, np.pi))
+        way = np.array([np.cos(heading), np.sin(heading)])
+        points = start + np.arange(0.0, 3.5, DOOR_STEP)[:, None] * way
+        rooms = np.array([room_at(plan, q) for q in points])
+        other = np.nonzero(rooms != rooms[0])[0]
+        if rooms[0] < 0 or not len(other) or rooms[other[0]] < 0:
+            continue
+        door = other[0] * DOOR_STEP
+        end = int(round((door + rng.uniform(1.0, 2.0)) / DOOR_STEP))
+        if not 0.3 <= door <= 1.5 or end >= len(points) or rooms[end] != rooms[other[0]]:
+            continue
+        if plan.free_clearance(points[:end + 1]).min() >= ROBOT_RADIUS + 0.05:
+            return start, heading, points[end]
+    return None
+
+
+def _start_at_doorway(env, rng: np.random.Generator) -> tuple[dict, dict]:
+    """Move the robot before a door, facing through it (+-0.2 rad), with its goal beyond
+    (:func:`doorway_crossing`); a building without one keeps the reset's start and goal."""
+    world = env.unwrapped
+    crossing = doorway_crossing(world.plan, rng)
+    if crossing is None:
+        x, y, yaw = world.pose
+        return world.place_robot(x, y, yaw)
+    start, heading, goal = crossing
+    world.goal = goal
+    return world.place_robot(start[0], start[1], heading + float(rng.uniform(-0.2, 0.2)))
 
 
 def _write_episode(path: str, frames: dict[str, list], attrs: dict) -> None:

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-KINDS = ("gs2", "gs3", "gs3-moving", "ped", "close")
+KINDS = ("gs2", "gs3", "gs3-moving", "ped", "close", "doorway")
 SPLITS = ("train", "val", "test")
 
 

@@ -217,7 +217,8 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
                 batch_size: int = 80, max_steps_per_epoch: int | None = None, lr: float = 1e-4,
                 bf16: bool | None = None, seed: int = 0, transplant: float = 0.0,
                 edge_weight: float = 0.0, edges: str = "label", full_res: bool = False,
-                footprint_weight: float = 0.0, people_head: bool = False, progress: bool = True,
+                footprint_weight: float = 0.0, people_head: bool = False,
+                extra_kinds: tuple[str, ...] = (), progress: bool = True,
                 restart: bool = False) -> dict[str, Any]:
     """Train ``name`` (see the module docstring), save its weights and card; returns the card.
     ``weights_dir`` None: ``RUNS/weights``; ``width`` None: ``GONET_WIDTH`` for gonet,
@@ -234,7 +235,9 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
     pixels (:func:`~vunet_gym.training.loops.footprint_loss`; 0: none); ``people_head``
     (floornet-future): maps of people's discs beside the floor's, trained on the data's people
     positions, which the net's maps combine with the floor's
-    (:class:`~vunet_gym.models.floornet.FloorNetModel`).
+    (:class:`~vunet_gym.models.floornet.FloorNetModel`); ``extra_kinds`` (floornet-future):
+    more data kinds whose every training frame it also trains on (e.g. ``("doorway",)``; the
+    validation frames stay ``FUTURE_FLOOR_KINDS``', so validation scores compare).
     A rerun resumes from ``RUNS/NAME``'s checkpoints if its settings match (else ValueError
     naming them); ``restart`` starts afresh."""
     if name not in NAMES:
@@ -252,6 +255,9 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
             raise ValueError(f"{option} must be >= 0, got {value}")
     if edges not in EDGES:
         raise ValueError(f"edges must be one of {EDGES}, got {edges!r}")
+    if extra_kinds and name not in FUTURE_FLOORNETS:
+        raise ValueError(f"extra_kinds applies to {', '.join(FUTURE_FLOORNETS)}, not to "
+                         f"{name!r}")
     if people_head and name not in FUTURE_FLOORNETS:
         raise ValueError(f"people_head applies to {', '.join(FUTURE_FLOORNETS)}, not to "
                          f"{name!r}")
@@ -274,6 +280,8 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
         identity["full_res"] = True
     if people_head:
         identity["people_head"] = True
+    if extra_kinds:
+        identity["extra_kinds"] = sorted(extra_kinds)
     path = weights_file(name, weights_dir)
     if name in SNET_FAMILY:
         kinds = ["gs2"]
@@ -304,11 +312,13 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
         card["vunet"] = {"file": vunet_file.name, "sha256": weights_digest(vunet_file)}
         _save(FloorNet(model), path, card)
     elif name in FUTURE_FLOORNETS:
-        kinds = sorted(FUTURE_FLOOR_KINDS)
+        strides = {"train": FUTURE_FLOOR_KINDS | dict.fromkeys(extra_kinds, 1),
+                   "val": FUTURE_FLOOR_KINDS}
+        kinds = sorted(strides["train"])
         train, val = (ConcatDataset([FutureFloor.from_episodes(
             data, k, s, FUTURE_STEPS + 1, stride,
             people=(edges == "people" or people_head) and s == "train")
-            for k, stride in FUTURE_FLOOR_KINDS.items()]) for s in ("train", "val"))
+            for k, stride in strides[s].items()]) for s in ("train", "val"))
         model = FloorNetModel(width, 128, frames=2, steps=FUTURE_STEPS + 1, full_res=full_res,
                               people=people_head)
         config = FloorNetTrainConfig(**common, near_weight=FUTURE_FLOOR_NEAR_WEIGHT,
