@@ -237,7 +237,7 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
     positions, which the net's maps combine with the floor's
     (:class:`~vunet_gym.models.floornet.FloorNetModel`); ``extra_kinds`` (floornet-future):
     more data kinds whose every training frame it also trains on (e.g. ``("doorway",)``; the
-    validation frames stay ``FUTURE_FLOOR_KINDS``', so validation scores compare).
+    validation frames stay those of ``FUTURE_FLOOR_KINDS``, so validation scores compare).
     A rerun resumes from ``RUNS/NAME``'s checkpoints if its settings match (else ValueError
     naming them); ``restart`` starts afresh."""
     if name not in NAMES:
