@@ -542,6 +542,13 @@ def _floor_batch(batch: Batch, lens: torch.Tensor) -> tuple[torch.Tensor, torch.
     return floor.float(), lens & (floor != IGNORE)
 
 
+def _weighted_bce(logits: torch.Tensor, target: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
+    """Binary cross-entropy of ``logits`` against ``target`` in [0, 1], averaged with the pixel
+    weights ``w`` (broadcast against them; weights summing under 1 count as 1)."""
+    per_pixel = F.binary_cross_entropy_with_logits(logits, target, reduction="none")
+    return (per_pixel * w).sum() / w.sum().clamp_min(1.0)
+
+
 def _within_px(x: torch.Tensor, px: int) -> torch.Tensor:
     """(N, K, S, S) bool: some True pixel of ``x`` (N, K, S, S) within ``px`` pixels (a
     (2 px + 1)^2 window)."""
@@ -588,9 +595,7 @@ def train_floornet(model: FloorNetModel, train: Dataset, val: Dataset,
         if "person" not in batch:
             raise ValueError("a FloorNet with people's maps trains on items with 'person' "
                              "masks (FutureFloor.from_episodes(..., people=True))")
-        per_pixel = F.binary_cross_entropy_with_logits(
-            person_logits, batch["person"].float(), reduction="none")
-        return (per_pixel * w).sum() / w.sum().clamp_min(1.0)
+        return _weighted_bce(person_logits, batch["person"].float(), w)
 
     def step(batch: Batch, gen: torch.Generator, _: int) -> dict[str, float]:
         batch = dict(batch)
@@ -608,20 +613,19 @@ def train_floornet(model: FloorNetModel, train: Dataset, val: Dataset,
                                               config.transplant, batch.get("twist"))
         with _autocast(config):
             logits, person = model.parts(batch["image"], batch.get("twist"))
-        per_pixel = F.binary_cross_entropy_with_logits(logits, floor, reduction="none")
         w = weight * valid
         terms = {}
         if person is not None:  # people's discs, on the floor's pixels and weights
             people = person_loss(person, batch, w)
             terms["person"] = _num(people)
-            logits = free_logits(logits, person)
         if config.edge_weight:
             around = batch["person"] if config.edges == "people" else None
             w = w + config.edge_weight * near * label_edges(floor, valid, around=around)
-        loss = (per_pixel * w).sum() / w.sum().clamp_min(1.0)
+        loss = _weighted_bce(logits, floor, w)
         terms["bce"] = _num(loss)
         if person is not None:
             loss = loss + people
+            logits = free_logits(logits, person)  # the maps the footprint loss scores
         if config.footprint_weight:
             fp = footprint_loss(*(t.flatten(2)[..., pixels]
                                   for t in (logits, floor, valid)), masks)
