@@ -114,6 +114,14 @@ class BuildingPlan:
         rows, cols = self.cells(np.asarray(points, np.float64).reshape(-1, 2))
         return self.clearance[rows, cols]
 
+    def room_at(self, xy: np.ndarray) -> int:
+        """Index into ``rooms`` of the room whose rectangle holds the point ``xy`` (2,) [m],
+        else -1."""
+        for i, r in enumerate(self.rooms):
+            if r.x0 <= xy[0] < r.x1 and r.y0 <= xy[1] < r.y1:
+                return i
+        return -1
+
     def sample_free(self, rng: np.random.Generator, clearance: float) -> np.ndarray:
         """A uniformly drawn point (2,) at least ``clearance`` m from obstacles and drop-offs."""
         rows, cols = np.nonzero(self.clearance >= clearance)

@@ -73,13 +73,13 @@ def test_doorway_episodes_drive_through_a_door_onto_another_floor(tmp_path):
     """Each ``doorway`` episode starts before a door and crosses into a room whose floor is of
     another material, through the gap (the straight segment clears every wall), and most end
     at their goal there (the careful driver detours around furniture in a few)."""
-    from vunet_gym.datasets.generate import doorway_crossing, room_at
+    from vunet_gym.datasets.generate import doorway_crossing
     from vunet_gym.envs.building import generate_building
     from vunet_gym.envs.constants import ROBOT_RADIUS
 
     plan = generate_building(3)
     start, heading, goal = doorway_crossing(plan, np.random.default_rng(0))
-    a, b = room_at(plan, start), room_at(plan, goal)
+    a, b = plan.room_at(start), plan.room_at(goal)
     assert a >= 0 and b >= 0 and a != b
     assert plan.rooms[a].floor_material != plan.rooms[b].floor_material
     way = np.array([np.cos(heading), np.sin(heading)])
@@ -96,7 +96,7 @@ def test_doorway_episodes_drive_through_a_door_onto_another_floor(tmp_path):
     for path in files:
         ep = load_episode(str(path))
         plan = generate_building(int(read_episode_attrs(str(path))["building"]))
-        rooms = [room_at(plan, xy) for xy in ep["pose"][:, :2]]
+        rooms = [plan.room_at(xy) for xy in ep["pose"][:, :2]]
         assert rooms[-1] != rooms[0] >= 0, path.name  # through the door
         assert plan.rooms[rooms[-1]].floor_material != plan.rooms[rooms[0]].floor_material
         assert not ep["collision"].any()

@@ -189,14 +189,6 @@ def _start_near_drop(env, rng: np.random.Generator) -> tuple[dict, dict]:
     return world.place_robot(x, y, yaw)
 
 
-def room_at(plan, xy: np.ndarray) -> int:
-    """Index of the room of ``plan`` whose rectangle holds the point ``xy`` (2,) [m], else -1."""
-    for i, r in enumerate(plan.rooms):
-        if r.x0 <= xy[0] < r.x1 and r.y0 <= xy[1] < r.y1:
-            return i
-    return -1
-
-
 DOOR_STEP = 0.05  # metres between the points checked along a doorway crossing
 
 
@@ -211,7 +203,7 @@ def doorway_crossing(plan, rng: np.random.Generator, tries: int = 2000
         heading = float(rng.uniform(-np.pi, np.pi))
         way = np.array([np.cos(heading), np.sin(heading)])
         points = start + np.arange(0.0, 3.5, DOOR_STEP)[:, None] * way
-        rooms = np.array([room_at(plan, q) for q in points])
+        rooms = np.array([plan.room_at(q) for q in points])
         other = np.nonzero(rooms != rooms[0])[0]
         if rooms[0] < 0 or not len(other) or rooms[other[0]] < 0:
             continue
