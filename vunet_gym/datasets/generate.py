@@ -164,9 +164,10 @@ def record_episode(cfg: GenConfig, index: int) -> dict:
         obs, _, terminated, _, info = env.step(action)
         frames["twist"].append(info["twist_cmd"])
         frames["odom_twist"].append(info["odom_twist"])
-        if terminated and not (info["collision"] or info["fall"]):  # reached the goal: new one
+        if terminated and not (info["collision"] or info["fall"]):  # reached the goal
             at_goal = cfg.kind == "doorway"
-            env.unwrapped.goal = env.unwrapped.sample_goal(info["pose"][:2])
+            if not at_goal:  # drive on to a new one
+                env.unwrapped.goal = env.unwrapped.sample_goal(info["pose"][:2])
     path = episode_path(cfg, index)
     _write_episode(path, frames, {"building": building, "split": splits[building],
                                   "kind": cfg.kind, "dt": env.unwrapped.dt, "seed": seed,
