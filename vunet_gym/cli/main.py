@@ -82,9 +82,8 @@ def _train(args: argparse.Namespace) -> None:
                            transplant=args.transplant, edge_weight=args.edge_weight,
                            edges=args.edges, full_res=args.full_res,
                            footprint_weight=args.footprint_weight,
-                           people_head=args.people_head,
-                           extra_kinds=tuple(args.extra_kinds.split(",")) if args.extra_kinds
-                           else (), restart=args.restart)
+                           people_head=args.people_head, extra_kinds=args.extra_kinds,
+                           restart=args.restart)
         if not distributed.is_main():
             return
     for stage, r in card["training"].items():
@@ -149,6 +148,9 @@ def _bench(args: argparse.Namespace) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from vunet_gym.cli.shields import csv_choices
+    from vunet_gym.datasets.splits import KINDS
+
     parser = argparse.ArgumentParser(
         prog="vunet-gym",
         description="Simulated camera-only safety for mobile robots (VUNet / GONet in pybullet). "
@@ -264,7 +266,8 @@ def build_parser() -> argparse.ArgumentParser:
                        help="floornet-future, floornet-future-wide: maps of people's discs beside "
                        "the floor's, combined into the maps the shield reads (needs data "
                        "generated with the people's positions; default: off)")
-    train.add_argument("--extra-kinds", default=None, metavar="KIND[,KIND]",
+    train.add_argument("--extra-kinds", type=csv_choices(KINDS), default=(),
+                       metavar="KIND[,KIND]",
                        help="floornet-future, floornet-future-wide: also train on every training "
                        "frame of these data kinds (e.g. doorway; validation unchanged)")
     train.add_argument("--batch-size", type=int, default=80, help="examples per step "

@@ -11,7 +11,8 @@ SHIELD_KWARGS_HELP = ("p_min 0.5 (traversable-probability threshold; floor: 0.8 
                       "1/3 s, paths at v_max 0.5 m/s with omega in {1, 0.5, 0, -0.5, -1} rad/s")
 
 
-def _csv(valid: tuple[str, ...]):
+def csv_choices(valid: tuple[str, ...]):
+    """An argparse ``type``: a non-empty comma-separated subset of ``valid``, as a tuple."""
     def parse(text: str) -> tuple[str, ...]:
         items = tuple(x.strip() for x in text.split(",") if x.strip())
         bad = [x for x in items if x not in valid]
@@ -124,11 +125,11 @@ def add_shield_commands(sub: argparse._SubParsersAction) -> None:
         f"Shield defaults: {SHIELD_KWARGS_HELP}.")
     ev.add_argument("--out", default="out/eval_shield", help="output folder "
                     "(default: out/eval_shield)")
-    ev.add_argument("--scenarios", type=_csv(tuple(SCENARIOS)), default=tuple(SCENARIOS),
+    ev.add_argument("--scenarios", type=csv_choices(tuple(SCENARIOS)), default=tuple(SCENARIOS),
                     help="comma-separated (default: all: Static,Pedestrians,Crossing)")
-    ev.add_argument("--drivers", type=_csv(DRIVERS), default=DRIVERS,
+    ev.add_argument("--drivers", type=csv_choices(DRIVERS), default=DRIVERS,
                     help="comma-separated (default: careful,reckless,noisy)")
-    ev.add_argument("--shields", type=_csv(SHIELD_CHOICES), default=SHIELD_NAMES,
+    ev.add_argument("--shields", type=csv_choices(SHIELD_CHOICES), default=SHIELD_NAMES,
                     help="comma-separated (default: none,floor,vunet,vunet-gonet,depth,oracle; "
                     "floor: one-shot future floor maps + footprint geometry, vunet: VUNet + "
                     "FloorNet footprints, vunet-gonet: VUNet + GONet as in the paper, vunet-t: "
