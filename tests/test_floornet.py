@@ -315,6 +315,41 @@ def test_a_people_head_reads_floor_under_a_person_as_blocked(tiny_data, tmp_path
         train_model("floornet", tiny_data, runs=str(tmp_path / "runs"), extra_kinds=("ped",))
 
 
+def test_fine_tuning_adds_a_people_head_that_starts_as_the_source_floor_maps(tiny_data, tmp_path):
+    import torch
+
+    from vunet_gym.models.floornet import FloorNetModel
+    from vunet_gym.training.recipes import train_model
+
+    source = FloorNetModel(4, 128, frames=2, steps=5).eval()
+    model = FloorNetModel(4, 128, frames=2, steps=5, people=True).eval()
+    model.start_from(source)
+    x, twist = torch.randn(2, 6, 128, 128), torch.zeros(2, 2)
+    floor, person = model.parts(x, twist)
+    assert torch.equal(floor, source.parts(x, twist)[0])
+    assert (torch.sigmoid(person) < 0.01).all()  # no person anywhere yet
+    with pytest.raises(ValueError, match="only a people head may be added"):
+        FloorNetModel(8, 128, frames=2, steps=5).start_from(source)  # another width
+    with pytest.raises(ValueError, match="only a people head may be added"):
+        source.start_from(model)  # a head cannot be dropped
+
+    runs = tmp_path / "runs"
+    base = train_model("floornet-future", tiny_data, runs=str(runs), width=4, epochs=1,
+                       batch_size=8, max_steps_per_epoch=1, progress=False)
+    card = train_model("floornet-future", tiny_data, runs=str(runs / "tuned"), width=4,
+                       epochs=1, batch_size=8, max_steps_per_epoch=2, lr=1e-3,
+                       people_head=True, init_from=base["weights"], progress=False)
+    assert card["init_from"]["file"] == "floornet-future.safetensors"
+    tuned = FloorNet.from_pretrained(card["weights"]).model
+    start = FloorNet.from_pretrained(base["weights"]).model
+    assert tuned.people
+    moved = [(tuned.state_dict()[k] - v).abs().max() for k, v in start.state_dict().items()
+             if k.startswith("down.0.0")]
+    assert 0 < max(moved) < 0.01  # two Adam steps from the source's weights, not afresh
+    with pytest.raises(ValueError, match="init_from applies to floornet-future"):
+        train_model("floornet", tiny_data, runs=str(runs), init_from=base["weights"])
+
+
 def test_people_discs_from_the_stored_positions_are_never_floor_in_the_label(tiny_data):
     from vunet_gym.datasets.readers import episode_files, load_episode, person_discs
 

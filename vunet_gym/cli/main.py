@@ -83,7 +83,7 @@ def _train(args: argparse.Namespace) -> None:
                            edges=args.edges, full_res=args.full_res,
                            footprint_weight=args.footprint_weight,
                            people_head=args.people_head, extra_kinds=args.extra_kinds,
-                           restart=args.restart)
+                           init_from=args.init_from, restart=args.restart)
         if not distributed.is_main():
             return
     for stage, r in card["training"].items():
@@ -270,6 +270,11 @@ def build_parser() -> argparse.ArgumentParser:
                        metavar="KIND[,KIND]",
                        help="floornet-future, floornet-future-wide: also train on every training "
                        "frame of these data kinds (e.g. doorway; validation unchanged)")
+    train.add_argument("--init-from", default=None, metavar="WEIGHTS",
+                       help="floornet-future, floornet-future-wide: fine-tune these trained "
+                       "weights of the same width (e.g. the shipped "
+                       "vunet_gym/weights/floornet-future.safetensors), which may lack the "
+                       "people head (default: train from scratch)")
     train.add_argument("--batch-size", type=int, default=80, help="examples per step "
                        "(default: 80, the paper's)")
     train.add_argument("--max-steps", type=int, default=None,

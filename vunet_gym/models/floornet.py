@@ -20,6 +20,8 @@ person's disc (k periods ahead, as the floor maps). The forward pass returns the
 "floor and no person there", ``sigmoid(floor) * (1 - sigmoid(person))``, so every consumer of
 the maps reads people more cautiously than walls, without the floor maps drawing every edge
 early; :meth:`FloorNetModel.parts` returns the two sets apart, for training.
+:meth:`FloorNetModel.start_from` copies a trained net's weights into a new one (fine-tuning), a
+people head the source lacks starting at "no person anywhere".
 """
 
 from __future__ import annotations
@@ -34,6 +36,9 @@ from vunet_gym.envs.constants import V_MAX, W_MAX
 def _block(in_ch: int, out_ch: int, stride: int) -> nn.Sequential:
     return nn.Sequential(nn.Conv2d(in_ch, out_ch, 3, stride, 1, bias=False),
                          nn.BatchNorm2d(out_ch), nn.ReLU(inplace=True))
+
+
+PERSON_START_LOGIT = -6.0  # a new people head's bias: sigmoid 0.0025, so free ~ floor at start
 
 
 def free_logits(floor: torch.Tensor, person: torch.Tensor) -> torch.Tensor:
@@ -79,6 +84,25 @@ class FloorNetModel(nn.Module):
         self.full = nn.Sequential(_block(chs[0] + in_ch, width // 2, 1),
                                   _block(width // 2, width // 2, 1)) if full_res else None
         self.head = nn.Conv2d(width // 2 if full_res else chs[0], steps * (2 if people else 1), 1)
+
+    def start_from(self, source: FloorNetModel) -> None:
+        """Copy ``source``'s weights and BatchNorm statistics into this net, which must match it
+        but for a people head ``source`` lacks: that head's maps then start with zero weights and
+        bias ``PERSON_START_LOGIT``, so the combined maps start as ``source``'s floor maps.
+        ValueError naming what differs."""
+        mine, theirs = dict(self.config), dict(source.config)
+        if mine.pop("people", False) < theirs.pop("people", False) or mine != theirs:
+            raise ValueError(f"cannot start a FloorNet {self.config} from one {source.config}: "
+                             "only a people head may be added")
+        state = source.state_dict()
+        if self.people and not source.people:
+            for key in ("head.weight", "head.bias"):
+                new = torch.zeros_like(self.state_dict()[key])
+                if key == "head.bias":
+                    new[self.steps:] = PERSON_START_LOGIT
+                new[:self.steps] = state[key]
+                state[key] = new
+        self.load_state_dict(state)
 
     def forward(self, x: torch.Tensor, twist: torch.Tensor | None = None) -> torch.Tensor:
         """Logits (B, S, S) for ``steps`` 1, else (B, steps, S, S), of frames ``x``

@@ -218,8 +218,8 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
                 bf16: bool | None = None, seed: int = 0, transplant: float = 0.0,
                 edge_weight: float = 0.0, edges: str = "label", full_res: bool = False,
                 footprint_weight: float = 0.0, people_head: bool = False,
-                extra_kinds: tuple[str, ...] = (), progress: bool = True,
-                restart: bool = False) -> dict[str, Any]:
+                extra_kinds: tuple[str, ...] = (), init_from: str | Path | None = None,
+                progress: bool = True, restart: bool = False) -> dict[str, Any]:
     """Train ``name`` (see the module docstring), save its weights and card; returns the card.
     ``weights_dir`` None: ``RUNS/weights``; ``width`` None: ``GONET_WIDTH`` for gonet,
     ``DEFAULT_WIDTH`` for the others; ``gan_epochs`` (gonet): the GAN stage's epochs, None =
@@ -237,7 +237,9 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
     positions, which the net's maps combine with the floor's
     (:class:`~vunet_gym.models.floornet.FloorNetModel`); ``extra_kinds`` (floornet-future):
     more data kinds whose every training frame it also trains on (e.g. ``("doorway",)``; the
-    validation frames stay those of ``FUTURE_FLOOR_KINDS``, so validation scores compare).
+    validation frames stay those of ``FUTURE_FLOOR_KINDS``, so validation scores compare);
+    ``init_from`` (floornet-future): a trained net of the same architecture to fine-tune, which
+    may lack the people head (:meth:`~vunet_gym.models.floornet.FloorNetModel.start_from`).
     A rerun resumes from ``RUNS/NAME``'s checkpoints if its settings match (else ValueError
     naming them); ``restart`` starts afresh."""
     if name not in NAMES:
@@ -258,6 +260,8 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
     if extra_kinds and name not in FUTURE_FLOORNETS:
         raise ValueError(f"extra_kinds applies to {', '.join(FUTURE_FLOORNETS)}, not to "
                          f"{name!r}")
+    if init_from is not None and name not in FUTURE_FLOORNETS:
+        raise ValueError(f"init_from applies to {', '.join(FUTURE_FLOORNETS)}, not to {name!r}")
     if people_head and name not in FUTURE_FLOORNETS:
         raise ValueError(f"people_head applies to {', '.join(FUTURE_FLOORNETS)}, not to "
                          f"{name!r}")
@@ -282,6 +286,9 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
         identity["people_head"] = True
     if extra_kinds:
         identity["extra_kinds"] = sorted(extra_kinds)
+    if init_from is not None:
+        init_from = Path(init_from)
+        identity["init_from"] = weights_digest(init_from)
     path = weights_file(name, weights_dir)
     if name in SNET_FAMILY:
         kinds = ["gs2"]
@@ -321,12 +328,16 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
             for k, stride in strides[s].items()]) for s in ("train", "val"))
         model = FloorNetModel(width, 128, frames=2, steps=FUTURE_STEPS + 1, full_res=full_res,
                               people=people_head)
+        if init_from is not None:
+            model.start_from(FloorNet.from_pretrained(init_from, precision="fp32").model)
         config = FloorNetTrainConfig(**common, near_weight=FUTURE_FLOOR_NEAR_WEIGHT,
                                      transplant=transplant, edge_weight=edge_weight, edges=edges,
                                      footprint_weight=footprint_weight,
                                      identity=identity | {"kinds": kinds, "frames": len(train)})
         results = {"floornet": train_floornet(model, train, val, config)}
         card = _card(name, data, kinds, results, config, len(train))
+        if init_from is not None:
+            card["init_from"] = {"file": init_from.name, "sha256": identity["init_from"]}
         _save(FloorNet(model), path, card)
     elif name in DNET_FAMILY:
         kinds = ["gs3"]
