@@ -16,12 +16,15 @@ A shield sits between a driver (teleoperator or policy) and the env. Each ``step
 No fixed point: after ``hold_steps`` consecutive stops, multi-path drives the slowest slowed
 proposal ("creep") whenever the real current frame alone finds its footprint safe (p(t) >=
 p_min), and early warning passes the proposal ("release") whenever the riskiest future's p(t)
-is safe, for as long as it stays so (a release does not end the hold; a step that passes on its
-own does): the predicted frames can be wrong for good on an unchanged view (blurred, or a person
-who never walks in), the real frame can not, so a shield never holds a robot still forever on a
-frame whose next step it finds clear. (Early warning on the test buildings held a careful
-driver 10.7 s beside a person its future maps kept walking into the path; docs/experiments.md,
-session 18.)
+is safe, else the proposal at the slowest of ``slow_factors`` ("creep", the second early-warning
+row) whenever that row's p(t) is, for as long as it stays so (a release or an early-warning creep
+does not end the hold; a step that passes on its own does): the predicted frames can be wrong for
+good on an unchanged view (blurred, or a person who never walks in), the real frame can not, so a
+shield never holds a robot still forever on a frame whose next step it finds clear. (Early
+warning on the test buildings held a careful driver 10.7 s beside a person its future maps kept
+walking into the path, docs/experiments.md, session 18; on the validation buildings the floor
+maps held careful drivers 30-45 s at doorways whose floor seam or door jamb they read as blocked
+within the riskiest future's first 0.27 m, but not within a creep's 0.15 m, session 27.)
 
 Fail safe, for genuine prediction failures only: if scoring raises one of ``PREDICTION_ERRORS``
 (what a numerical runtime raises: torch's RuntimeError, FloatingPointError, MemoryError; a
@@ -45,7 +48,8 @@ fall (Safety-Gymnasium).
 Lazy decisions (``lazy_paths``): a multi-path shield scores the rows in the order the rules read
 them and stops as soon as the decision is known: the proposal; if it is unsafe, its slowed
 versions one by one, fastest first, up to the first safe one; if none is, the paths (only for a
-proposal that drives forward, ``decision.CREEP``). A row whose real-frame score p(t) alone
+proposal that drives forward, ``decision.CREEP``). Early warning scores the riskiest future, and
+the creep row only when the hold rule reads it. A row whose real-frame score p(t) alone
 (``_current_probabilities``, where a shield has it cheaply) is below ``p_min`` is unsafe in
 every window and is not rolled out, and a reversing proposal, stopped whatever the scores, is
 not scored at all. The decision is the eager one: every rule reads unscored (NaN) entries as
@@ -181,10 +185,11 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
             reversing faster is stopped (default 0.05: joypad noise around v = 0 passes).
         intervention_penalty: subtracted from the reward on every intervened step.
         slow_factors: multi-path: the proposal scaled by these (v and omega) are candidates too,
-            tried fastest first before a path or a stop (() = none, the paper's rule).
+            tried fastest first before a path or a stop (() = none, the paper's rule); the
+            slowest is also both modes' creep.
         hold_steps: stops in a row after which multi-path creeps on (the slowest slowed
-            proposal; needs ``slow_factors``) and early warning releases the proposal when the
-            real frame finds the next period safe (module docstring; None = never).
+            proposal; needs ``slow_factors``) and early warning releases the proposal, or creeps
+            on, when the real frame finds the next period safe (module docstring; None = never).
         seed: seed of the shield's own generator ``self.rng``.
         lazy_paths: score only the rows a decision needs, with the same decision (module
             docstring); None = the class's ``lazy_paths``, False = score every row every step.
@@ -233,6 +238,7 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self.slow_factors = tuple(sorted(slow_factors, reverse=True)) if mode == "multipath" \
             else ()
         self.slow_names = dc.slow_names(self.slow_factors)
+        self.creep_factor = min(slow_factors, default=None)  # the slowest slowed proposal
         self.hold_steps = hold_steps
         if lazy_paths is not None:
             self.lazy_paths = lazy_paths
@@ -288,8 +294,9 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
         info.setdefault("cost", float(info.get("collision", False) or info.get("fall", False)))
         info["shield"] = verdict
         self._obs = obs
-        self._stops = (self._stops + 1 if verdict["stop"]
-                       else self._stops if verdict["source"] == "release" else 0)
+        keeps_hold = verdict["source"] == "release" or (verdict["source"] == "creep"
+                                                        and self.mode == "early_warning")
+        self._stops = self._stops + 1 if verdict["stop"] else self._stops if keeps_hold else 0
         return obs, reward, terminated, truncated, info
 
     def assess(self, action, obs: dict[str, np.ndarray] | None = None) -> dict[str, Any]:
@@ -323,11 +330,15 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
     # ------------------------------------------------------------------ helpers
     def _decide_early_warning(self, p: np.ndarray, proposed: np.ndarray,
                               stopped: np.ndarray) -> dc.Decision:
-        """The riskiest future's stop (``stopped``) or alarm; a stop after ``hold_steps`` stops
-        releases the proposal if the real frame allows (module docstring)."""
-        choice = dc.decide_early_warning(p, proposed, self.p_min, self.stop_steps, stopped)
-        if self._moves_on(choice, proposed, p):
+        """The riskiest future's (row 0 of ``p``) stop (``stopped``) or alarm; a stop after
+        ``hold_steps`` stops releases the proposal, else creeps on (row 1), if the real frame
+        allows (module docstring)."""
+        choice = dc.decide_early_warning(p[:1], proposed, self.p_min, self.stop_steps, stopped)
+        if self._moves_on(choice, proposed, p[:1]):
             return dc.Decision(np.asarray(proposed, np.float32), "release", choice.alarm, False)
+        if len(p) > 1 and self._moves_on(choice, proposed, p[1:]):
+            creep = self.creep_factor * np.asarray(proposed, np.float32)
+            return dc.Decision(creep, "creep", choice.alarm, False)
         return choice
 
     def _decide_multipath(self, p: np.ndarray, proposed: np.ndarray, slow: np.ndarray,
@@ -353,13 +364,22 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
         """The no-fixed-point rule (module docstring): ``choice`` stops a proposal that drives
         forward, the robot has been held ``hold_steps`` stops in a row (releases included), and
         the real frame finds ``row`` (1, H + 1), what would move on instead, safe: p(t)."""
-        return (choice.stop and self.hold_steps is not None and self._stops >= self.hold_steps
-                and proposed[0] > dc.CREEP and dc.first_safe(row, self.p_min, 0) == 0)
+        return (choice.stop and self._hold_applies(proposed)
+                and dc.first_safe(row, self.p_min, 0) == 0)
+
+    def _hold_applies(self, proposed: np.ndarray) -> bool:
+        """The hold rule applies: ``hold_steps`` stops in a row (releases and early warning's
+        creeps included) of a proposal that drives forward (``decision.CREEP``)."""
+        return (self.hold_steps is not None and self._stops >= self.hold_steps
+                and proposed[0] > dc.CREEP)
 
     def candidates(self, proposed: np.ndarray) -> tuple[tuple[str, ...], np.ndarray]:
         """Names and twist sequences (rows, H, 2) scored for the ``proposed`` action (2,)."""
         if self.mode == "early_warning":
             rows, first = ("riskiest",), dc.riskiest_twist(proposed, self.v_max)[None]
+            if self.creep_factor is not None:
+                rows, first = (*rows, "creep"), np.stack(
+                    [first[0], self.creep_factor * np.asarray(proposed, np.float64)])
         else:
             rows = ("proposed", *self.slow_names, *self.path_names)
             mine = np.asarray(proposed, np.float64)
@@ -374,14 +394,18 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
         p = np.full((len(twists), self.horizon + 1), np.nan, np.float32)
         if proposed[0] < -self.max_reverse:
             return p, ""
-        if self.mode != "multipath":
-            return self._score(obs, twists)
         now, failure = self._checked(lambda: self._current_probabilities(obs, twists),
                                      (len(twists),))
         if failure:
             return p, failure
         if now is not None:
             p[:, 0] = now
+        if self.mode != "multipath":  # the riskiest future; the creep row's p(t) for a hold
+            p[:1], failure = self._score(obs, twists[:1])
+            if (not failure and now is None and len(twists) > 1
+                    and self._hold_applies(proposed) and dc.below(p[0, 0], self.p_min)):
+                p[1:], failure = self._score(obs, twists[1:])
+            return (np.full_like(p, np.nan), failure) if failure else (p, "")
 
         def fill(rows: list[int]) -> str:
             """Score the ``rows`` that p(t) does not already find unsafe."""

@@ -180,7 +180,31 @@ def test_slowing_keeps_the_proposal_reach_until_a_hold():
     warning = FloorShield(env, mode="early_warning", floornet=maps)
     warning.reset(seed=0)
     _, twists = warning.candidates(np.array([0.5, 0.0]))
-    np.testing.assert_allclose(warning.lookaheads(twists[:, 0]), [0.1])
+    np.testing.assert_allclose(warning.lookaheads(twists[:, 0]), [0.1, 0.1])  # riskiest, creep
+    env.close()
+
+
+def test_early_warning_creeps_out_of_a_hold_its_real_frame_clears_at_a_quarter_speed():
+    """An obstacle 0.40 m ahead: the riskiest future (0.5 m/s) reaches it in its first period,
+    a quarter of the proposal (0.125 m/s) does not. After ``hold_steps`` stops the robot creeps
+    on at 1/4 speed, and goes on creeping (the hold does not start again); an obstacle 0.30 m
+    ahead, within the creep's first period, holds it; without slowed rows there is no creep."""
+    env = gym.make("vunet_gym/Static-v0", buildings=[3], max_episode_steps=20)
+    proposal = np.array([0.5, 0.0], np.float32)
+    shield = FloorShield(env, mode="early_warning",
+                         floornet=StubFloorNet(maps_with_obstacle(0.40)), hold_steps=3)
+    shield.reset(seed=0)
+    verdicts = [shield.step(proposal)[4]["shield"] for _ in range(5)]
+    assert verdicts[0]["rows"] == ("riskiest", "creep")
+    assert [v["source"] for v in verdicts] == ["stop"] * 3 + ["creep"] * 2
+    assert verdicts[3]["intervened"] and not verdicts[3]["stop"]
+    np.testing.assert_allclose(verdicts[3]["executed"], [0.125, 0.0])
+    for x, factors in ((0.30, (0.5, 0.25)), (0.40, ())):
+        held = FloorShield(env, mode="early_warning",
+                           floornet=StubFloorNet(maps_with_obstacle(x)), hold_steps=3,
+                           slow_factors=factors)
+        held.reset(seed=0)
+        assert all(held.step(proposal)[4]["shield"]["source"] == "stop" for _ in range(5))
     env.close()
 
 
@@ -205,7 +229,7 @@ def test_steered_paths_keep_a_margin_the_proposal_does_not():
     warning = FloorShield(env, mode="early_warning", floornet=StubFloorNet(maps),
                           steer_margin=0.05)
     _, twists = warning.candidates(np.array([0.5, 0.0]))
-    np.testing.assert_allclose(warning.margins(twists[:, 0]), [0.0])
+    np.testing.assert_allclose(warning.margins(twists[:, 0]), [0.0, 0.0])  # riskiest, creep
     held = FloorShield(env, floornet=StubFloorNet(maps_with_obstacle(0.40)), steer_margin=0.05,
                        hold_steps=3)
     held.reset(seed=0)

@@ -97,3 +97,33 @@ def test_lazy_decisions_equal_eager_on_real_frames(nets, estimator):
     shield.close()
     assert "proposed" in sources and len(set(sources)) >= 3  # kept, and overruled two ways
     assert rolled["lazy"] < rolled["eager"]
+
+
+def test_lazy_early_warning_equals_eager_and_skips_the_creep_rollout(nets):
+    """Early warning on VUNet + FloorNet (p(t) differs by row): the lazy decision is the eager
+    one, with p_min between the riskiest future's p(t) and the creep row's where they differ,
+    so that holds are released, crept out of, or kept; the creep row is never rolled out."""
+    env = gym.make("vunet_gym/Static-v0", buildings=[3])
+    shield = VUNetShield(env, mode="early_warning", vunet=Remembering(nets["vunet"]), horizon=2,
+                         hold_steps=2, floornet=nets["floornet"])
+    assert shield.candidates(np.array([0.5, 0.0]))[0] == ("riskiest", "creep")
+    driver = make_driver("reckless", seed=0)
+    shield.reset(seed=0)
+    sources = []
+    for i in range(DECISIONS):
+        action = driver(shield)
+        shield.lazy_paths = False
+        now = shield.assess(action)["probabilities"][:, 0]
+        shield.p_min = float(now.mean()) if i % 2 and now[0] != now[1] else float(now.min())
+        eager = shield.assess(action)
+        shield.lazy_paths = True
+        lazy = shield.assess(action)
+        for key in KEYS:
+            np.testing.assert_array_equal(lazy[key], eager[key], err_msg=f"{key}, decision {i}")
+        np.testing.assert_array_equal(lazy["probabilities"][:, 0], eager["probabilities"][:, 0])
+        assert np.isnan(lazy["probabilities"][1, 1:]).all()  # the creep's p(t) is all it reads
+        sources.append(lazy["source"])
+        if shield.apply(lazy)[2]:
+            shield.reset()
+    shield.close()
+    assert {"stop", "release", "creep"} <= set(sources)
