@@ -13,7 +13,8 @@ building; the naive one over the first ``naive_decisions`` of them), for each en
   worst case;
 - ``multipath_safe_ms``: the lazy decision (the default, ``Shield.lazy_paths``) when the proposal
   is safe (only its row rolled out), ``multipath_lazy_ms`` the lazy one over all frames;
-- ``early_warning_ms``: one early-warning decision (the riskiest future, 4 steps);
+- ``early_warning_ms``: one early-warning decision as it runs by default, lazily (the riskiest
+  future, 4 steps; the creep row only in a hold, which timed frames are not);
 - ``naive_multipath_ms``: the multi-path decision done naively: float32 eager source modules,
   each path rolled out on its own with the authors' loop (three SNet calls, each with a fresh
   encoder pass, and DNet per step) and GONet called once per image; ``{prefix}speedup`` =
@@ -229,14 +230,15 @@ def _show(ms: float | None) -> str:
 
 
 def _time_entries(env, nets: Nets, frames: list, warm: int, lazy: bool) -> dict[str, Any]:
-    """Eager: ``{prefix}{mode}_ms`` of each ``SHIELDS`` entry and mode on ``frames``; lazy:
+    """Eager: ``{prefix}{mode}_ms`` of each ``SHIELDS`` entry and mode on ``frames`` (early
+    warning lazily, as it runs by default: its creep row is read only in a hold); lazy:
     multi-path only, ``{prefix}multipath_safe_ms`` (safe proposals) and
     ``{prefix}multipath_lazy_ms`` (all); and the verdicts (key ``verdicts``: {(prefix, mode):
     list})."""
     out: dict[str, Any] = {"verdicts": {}}
     for prefix, entry in SHIELDS.items():
         for mode in MODES[:1] if lazy else MODES:
-            shield = entry.make(env, mode, nets, lazy_paths=lazy)
+            shield = entry.make(env, mode, nets, lazy_paths=lazy or mode == "early_warning")
             times, verdicts = _timed(shield, frames, warm)
             out["verdicts"][prefix, mode] = verdicts
             if lazy:
