@@ -348,6 +348,9 @@ def test_fine_tuning_adds_a_people_head_that_starts_as_the_source_floor_maps(tin
     assert 0 < max(moved) < 0.01  # two Adam steps from the source's weights, not afresh
     with pytest.raises(ValueError, match="init_from applies to floornet-future"):
         train_model("floornet", tiny_data, runs=str(runs), init_from=base["weights"])
+    with pytest.raises(FileNotFoundError, match="init_from: no weights file"):
+        train_model("floornet-future", tiny_data, runs=str(runs / "x"),
+                    init_from=tmp_path / "missing.safetensors")
 
 
 def test_people_discs_from_the_stored_positions_are_never_floor_in_the_label(tiny_data):

@@ -288,6 +288,8 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
         identity["extra_kinds"] = sorted(extra_kinds)
     if init_from is not None:
         init_from = Path(init_from)
+        if not init_from.is_file():
+            raise FileNotFoundError(f"init_from: no weights file {init_from}")
         identity["init_from"] = weights_digest(init_from)
     path = weights_file(name, weights_dir)
     if name in SNET_FAMILY:
