@@ -362,7 +362,7 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     def _moves_on(self, choice: dc.Decision, proposed: np.ndarray, row: np.ndarray) -> bool:
         """The no-fixed-point rule (module docstring): ``choice`` stops a proposal that drives
-        forward, the robot has been held ``hold_steps`` stops in a row (releases included), and
+        forward, the robot has been held ``hold_steps`` stops in a row (``_hold_applies``), and
         the real frame finds ``row`` (1, H + 1), what would move on instead, safe: p(t)."""
         return (choice.stop and self._hold_applies(proposed)
                 and dc.first_safe(row, self.p_min, 0) == 0)
