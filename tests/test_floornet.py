@@ -348,20 +348,6 @@ def test_fine_tuning_adds_a_people_head_that_starts_as_the_source_floor_maps(tin
     assert 0 < max(moved) < 0.01  # two Adam steps from the source's weights, not afresh
     with pytest.raises(ValueError, match="init_from applies to floornet-future"):
         train_model("floornet", tiny_data, runs=str(runs), init_from=base["weights"])
-    only = train_model("floornet-future", tiny_data, runs=str(runs / "people"), width=4,
-                       epochs=1, batch_size=8, max_steps_per_epoch=2, lr=1e-3,
-                       people_head=True, init_from=base["weights"], people_only=True,
-                       progress=False)
-    heads = FloorNet.from_pretrained(only["weights"]).model.eval()
-    start.eval()
-    x, twist = torch.randn(2, 6, 128, 128), torch.zeros(2, 2)
-    with torch.no_grad():
-        floor, person = heads.parts(x, twist)
-        assert torch.equal(floor, start.parts(x, twist)[0])  # the floor maps, bit for bit
-        assert not torch.equal(person, torch.full_like(person, -6.0))  # the people maps trained
-    with pytest.raises(ValueError, match="give people_head and init_from"):
-        train_model("floornet-future", tiny_data, runs=str(runs / "x"), people_only=True,
-                    init_from=base["weights"])
     with pytest.raises(FileNotFoundError, match="init_from: no weights file"):
         train_model("floornet-future", tiny_data, runs=str(runs / "x"),
                     init_from=tmp_path / "missing.safetensors")

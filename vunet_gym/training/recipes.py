@@ -219,8 +219,7 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
                 edge_weight: float = 0.0, edges: str = "label", full_res: bool = False,
                 footprint_weight: float = 0.0, people_head: bool = False,
                 extra_kinds: tuple[str, ...] = (), init_from: str | Path | None = None,
-                people_only: bool = False, progress: bool = True,
-                restart: bool = False) -> dict[str, Any]:
+                progress: bool = True, restart: bool = False) -> dict[str, Any]:
     """Train ``name`` (see the module docstring), save its weights and card; returns the card.
     ``weights_dir`` None: ``RUNS/weights``; ``width`` None: ``GONET_WIDTH`` for gonet,
     ``DEFAULT_WIDTH`` for the others; ``gan_epochs`` (gonet): the GAN stage's epochs, None =
@@ -240,9 +239,7 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
     more data kinds whose every training frame it also trains on (e.g. ``("doorway",)``; the
     validation frames stay those of ``FUTURE_FLOOR_KINDS``, so validation scores compare);
     ``init_from`` (floornet-future): a trained net of the same architecture to fine-tune, which
-    may lack the people head (:meth:`~vunet_gym.models.floornet.FloorNetModel.start_from`);
-    ``people_only`` (with ``people_head`` and ``init_from``): train the people maps alone, the
-    floor maps staying ``init_from``'s bit for bit.
+    may lack the people head (:meth:`~vunet_gym.models.floornet.FloorNetModel.start_from`).
     A rerun resumes from ``RUNS/NAME``'s checkpoints if its settings match (else ValueError
     naming them); ``restart`` starts afresh."""
     if name not in NAMES:
@@ -265,9 +262,6 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
                          f"{name!r}")
     if init_from is not None and name not in FUTURE_FLOORNETS:
         raise ValueError(f"init_from applies to {', '.join(FUTURE_FLOORNETS)}, not to {name!r}")
-    if people_only and (not people_head or init_from is None):
-        raise ValueError("people_only trains the people head of a net started from init_from: "
-                         "give people_head and init_from too")
     if people_head and name not in FUTURE_FLOORNETS:
         raise ValueError(f"people_head applies to {', '.join(FUTURE_FLOORNETS)}, not to "
                          f"{name!r}")
@@ -297,8 +291,6 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
         if not init_from.is_file():
             raise FileNotFoundError(f"init_from: no weights file {init_from}")
         identity["init_from"] = weights_digest(init_from)
-    if people_only:
-        identity["people_only"] = True
     path = weights_file(name, weights_dir)
     if name in SNET_FAMILY:
         kinds = ["gs2"]
@@ -343,7 +335,6 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
         config = FloorNetTrainConfig(**common, near_weight=FUTURE_FLOOR_NEAR_WEIGHT,
                                      transplant=transplant, edge_weight=edge_weight, edges=edges,
                                      footprint_weight=footprint_weight,
-                                     people_only=people_only,
                                      identity=identity | {"kinds": kinds, "frames": len(train)})
         results = {"floornet": train_floornet(model, train, val, config)}
         card = _card(name, data, kinds, results, config, len(train))
