@@ -316,7 +316,7 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
         if failure or proposed[0] < -self.max_reverse:
             choice = dc.Decision(stopped, "stop", False, True)
         elif self.mode == "early_warning":
-            choice = self._decide_early_warning(p, proposed, stopped)
+            choice = self._decide_early_warning(p, proposed, twists[1:, 0], stopped)
         else:
             choice = self._decide_multipath(p, proposed, twists[1:1 + len(self.slow_factors), 0],
                                             stopped)
@@ -328,17 +328,16 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
         }
 
     # ------------------------------------------------------------------ helpers
-    def _decide_early_warning(self, p: np.ndarray, proposed: np.ndarray,
+    def _decide_early_warning(self, p: np.ndarray, proposed: np.ndarray, creep: np.ndarray,
                               stopped: np.ndarray) -> dc.Decision:
         """The riskiest future's (row 0 of ``p``) stop (``stopped``) or alarm; a stop after
-        ``hold_steps`` stops releases the proposal, else creeps on (row 1), if the real frame
-        allows (module docstring)."""
+        ``hold_steps`` stops releases the proposal, else creeps on (row 1, its twist ``creep``
+        (1, 2), or (0, 2) without a creep row), if the real frame allows (module docstring)."""
         choice = dc.decide_early_warning(p[:1], proposed, self.p_min, self.stop_steps, stopped)
         if self._moves_on(choice, proposed, p[:1]):
             return dc.Decision(np.asarray(proposed, np.float32), "release", choice.alarm, False)
-        if len(p) > 1 and self._moves_on(choice, proposed, p[1:]):
-            creep = self.creep_factor * np.asarray(proposed, np.float32)
-            return dc.Decision(creep, "creep", choice.alarm, False)
+        if len(creep) and self._moves_on(choice, proposed, p[1:]):
+            return dc.Decision(creep[0].astype(np.float32), "creep", choice.alarm, False)
         return choice
 
     def _decide_multipath(self, p: np.ndarray, proposed: np.ndarray, slow: np.ndarray,
