@@ -353,48 +353,6 @@ def test_fine_tuning_adds_a_people_head_that_starts_as_the_source_floor_maps(tin
                     init_from=tmp_path / "missing.safetensors")
 
 
-def test_a_people_decoder_trains_alone_and_leaves_the_floor_maps_bit_for_bit(tiny_data, tmp_path):
-    import torch
-
-    from vunet_gym.models.floornet import PERSON_START_LOGIT, FloorNetModel
-    from vunet_gym.training.recipes import train_model
-
-    source = FloorNetModel(4, 128, frames=2, steps=5).eval()
-    model = FloorNetModel(4, 128, frames=2, steps=5, people=True, people_levels=2).eval()
-    model.start_from(source)
-    assert torch.equal(model.people_up[1][0].weight, source.up[1][0].weight)  # copied levels
-    x, twist = torch.randn(2, 6, 128, 128), torch.zeros(2, 2)
-    with torch.no_grad():
-        floor, person = model.parts(x, twist)
-        assert floor.shape == person.shape == (2, 5, 128, 128)
-        assert torch.equal(floor, source.parts(x, twist)[0])
-    assert torch.equal(person, torch.full_like(person, PERSON_START_LOGIT))  # no person yet
-    with pytest.raises(ValueError, match="only a people head may be added"):  # shared head
-        model.start_from(FloorNetModel(4, 128, frames=2, steps=5, people=True))
-    with pytest.raises(ValueError, match="people_levels must be 0-3"):
-        FloorNetModel(4, 128, people_levels=1)  # without people
-
-    runs = tmp_path / "runs"
-    base = train_model("floornet-future", tiny_data, runs=str(runs), width=4, epochs=1,
-                       batch_size=8, max_steps_per_epoch=1, progress=False)
-    card = train_model("floornet-future", tiny_data, runs=str(runs / "people"), width=4,
-                       epochs=1, batch_size=8, max_steps_per_epoch=2, lr=1e-2,
-                       people_head=True, people_levels=3, people_only=True,
-                       init_from=base["weights"], progress=False)
-    trained = FloorNet.from_pretrained(card["weights"]).model
-    start = FloorNet.from_pretrained(base["weights"]).model
-    assert trained.config["people_levels"] == 3  # the card's architecture
-    with torch.no_grad():
-        floor, person = trained.parts(x, twist)
-        assert torch.equal(floor, start.parts(x, twist)[0])  # the floor maps, bit for bit
-    assert not torch.equal(person, torch.full_like(person, PERSON_START_LOGIT))  # trained
-    with pytest.raises(ValueError, match="give people_head too"):
-        train_model("floornet-future", tiny_data, runs=str(runs / "x"), people_levels=1)
-    with pytest.raises(ValueError, match="give people_levels > 0 and init_from"):
-        train_model("floornet-future", tiny_data, runs=str(runs / "x"), people_head=True,
-                    people_only=True, init_from=base["weights"])
-
-
 def test_people_discs_from_the_stored_positions_are_never_floor_in_the_label(tiny_data):
     from vunet_gym.datasets.readers import episode_files, load_episode, person_discs
 

@@ -83,8 +83,7 @@ def _train(args: argparse.Namespace) -> None:
                            edges=args.edges, full_res=args.full_res,
                            footprint_weight=args.footprint_weight,
                            people_head=args.people_head, extra_kinds=args.extra_kinds,
-                           init_from=args.init_from, people_levels=args.people_levels,
-                           people_only=args.people_only, restart=args.restart)
+                           init_from=args.init_from, restart=args.restart)
         if not distributed.is_main():
             return
     for stage, r in card["training"].items():
@@ -276,13 +275,6 @@ def build_parser() -> argparse.ArgumentParser:
                        "weights of the same width (e.g. the shipped "
                        "vunet_gym/weights/floornet-future.safetensors), which may lack the "
                        "people head (default: train from scratch)")
-    train.add_argument("--people-levels", type=int, default=0, choices=range(4), metavar="L",
-                       help="with --people-head: the people maps' own decoder levels, 0-3 (they "
-                       "start as copies of --init-from's floor levels; default: 0, the floor's "
-                       "decoder and head shared)")
-    train.add_argument("--people-only", action="store_true",
-                       help="with --people-levels and --init-from: train the people maps alone, "
-                       "the floor maps staying those of --init-from bit for bit")
     train.add_argument("--batch-size", type=int, default=80, help="examples per step "
                        "(default: 80, the paper's)")
     train.add_argument("--max-steps", type=int, default=None,

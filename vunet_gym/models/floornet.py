@@ -19,13 +19,9 @@ With ``people`` the head has a second set of ``steps`` maps: the pixels whose fl
 person's disc (k periods ahead, as the floor maps). The forward pass returns the logits of
 "floor and no person there", ``sigmoid(floor) * (1 - sigmoid(person))``, so every consumer of
 the maps reads people more cautiously than walls, without the floor maps drawing every edge
-early; :meth:`FloorNetModel.parts` returns the two sets apart, for training. With
-``people_levels`` L > 0 the people maps have a decoder of their own for the last L of the three
-decoder levels (the same blocks as the floor's, branching off the floor decoder's features
-before its level L - 1), so they can be trained while the floor maps stay as they are.
+early; :meth:`FloorNetModel.parts` returns the two sets apart, for training.
 :meth:`FloorNetModel.start_from` copies a trained net's weights into a new one (fine-tuning), a
-people head the source lacks starting at "no person anywhere" (and its own decoder levels as
-copies of the source's floor levels).
+people head the source lacks starting at "no person anywhere".
 """
 
 from __future__ import annotations
@@ -40,12 +36,6 @@ from vunet_gym.envs.constants import V_MAX, W_MAX
 def _block(in_ch: int, out_ch: int, stride: int) -> nn.Sequential:
     return nn.Sequential(nn.Conv2d(in_ch, out_ch, 3, stride, 1, bias=False),
                          nn.BatchNorm2d(out_ch), nn.ReLU(inplace=True))
-
-
-def _up(block: nn.Module, h: torch.Tensor, skip: torch.Tensor) -> torch.Tensor:
-    """One decoder level: ``h`` upsampled to ``skip``'s size, joined with it, through ``block``."""
-    h = F.interpolate(h, size=skip.shape[-2:], mode="bilinear", align_corners=False)
-    return block(torch.cat((h, skip), dim=1))
 
 
 PERSON_START_LOGIT = -6.0  # a new people head's bias: sigmoid 0.0025, so free ~ floor at start
@@ -68,21 +58,15 @@ class FloorNetModel(nn.Module):
         steps: output maps, 1 (now) or H + 1 (now and 1 .. H periods ahead).
         full_res: decode to S with the input as the last skip (module docstring).
         people: a second set of maps for people's discs (module docstring).
-        people_levels: decoder levels of the people maps' own, 0 (they share the floor's
-            decoder and head) to 3 (module docstring); needs ``people``.
     """
 
     def __init__(self, width: int = 16, image_size: int = 128, frames: int = 1,
-                 steps: int = 1, full_res: bool = False, people: bool = False,
-                 people_levels: int = 0) -> None:
+                 steps: int = 1, full_res: bool = False, people: bool = False) -> None:
         super().__init__()
         if image_size % 16:
             raise ValueError(f"image_size must be a multiple of 16, got {image_size}")
         if frames not in (1, 2) or steps < 1:
             raise ValueError(f"need frames 1 or 2 and steps >= 1, got {frames}, {steps}")
-        if people_levels not in range(4) or (people_levels and not people):
-            raise ValueError(f"people_levels must be 0-3, and > 0 only with people; got "
-                             f"{people_levels} with people={people}")
         self.config = {"width": width, "image_size": image_size}
         if (frames, steps) != (1, 1):
             self.config |= {"frames": frames, "steps": steps}
@@ -90,10 +74,7 @@ class FloorNetModel(nn.Module):
             self.config["full_res"] = True
         if people:
             self.config["people"] = True
-        if people_levels:
-            self.config["people_levels"] = people_levels
         self.frames, self.steps, self.people = frames, steps, people
-        self.people_levels = people_levels
         chs = [width, 2 * width, 4 * width, 8 * width]
         in_ch = 3 * frames + (2 if frames > 1 else 0)
         self.down = nn.ModuleList([_block(in_ch, chs[0], 2)] + [
@@ -102,37 +83,25 @@ class FloorNetModel(nn.Module):
         self.up = nn.ModuleList(_block(chs[i + 1] + chs[i], chs[i], 1) for i in range(3))
         self.full = nn.Sequential(_block(chs[0] + in_ch, width // 2, 1),
                                   _block(width // 2, width // 2, 1)) if full_res else None
-        shared = people and not people_levels
-        self.head = nn.Conv2d(width // 2 if full_res else chs[0], steps * (2 if shared else 1), 1)
-        if people_levels:
-            self.people_up = nn.ModuleList(_block(chs[i + 1] + chs[i], chs[i], 1)
-                                           for i in range(people_levels))
-            self.people_head = nn.Conv2d(chs[0], steps, 1)
+        self.head = nn.Conv2d(width // 2 if full_res else chs[0], steps * (2 if people else 1), 1)
 
     def start_from(self, source: FloorNetModel) -> None:
         """Copy ``source``'s weights and BatchNorm statistics into this net, which must match it
         but for a people head ``source`` lacks: that head's maps then start with zero weights and
-        bias ``PERSON_START_LOGIT``, so the combined maps start as ``source``'s floor maps, and
-        its own decoder levels (``people_levels``) as copies of ``source``'s floor levels.
+        bias ``PERSON_START_LOGIT``, so the combined maps start as ``source``'s floor maps.
         ValueError naming what differs."""
         mine, theirs = dict(self.config), dict(source.config)
-        people = [(c.pop("people", False), c.pop("people_levels", 0)) for c in (mine, theirs)]
-        if mine != theirs or people[1] not in ((False, 0), people[0]):
+        if mine.pop("people", False) < theirs.pop("people", False) or mine != theirs:
             raise ValueError(f"cannot start a FloorNet {self.config} from one {source.config}: "
                              "only a people head may be added")
-        state, new = source.state_dict(), self.state_dict()
+        state = source.state_dict()
         if self.people and not source.people:
-            head = "people_head." if self.people_levels else "head."
-            for key in ("weight", "bias"):
-                value = torch.zeros_like(new[head + key])
-                if key == "bias":
-                    value[-self.steps:] = PERSON_START_LOGIT
-                if not self.people_levels:
-                    value[:self.steps] = state[head + key]
-                state[head + key] = value
-            for key in new:
-                if key.startswith("people_up."):
-                    state[key] = state[key.removeprefix("people_")].clone()
+            for key in ("head.weight", "head.bias"):
+                new = torch.zeros_like(self.state_dict()[key])
+                if key == "head.bias":
+                    new[self.steps:] = PERSON_START_LOGIT
+                new[:self.steps] = state[key]
+                state[key] = new
         self.load_state_dict(state)
 
     def forward(self, x: torch.Tensor, twist: torch.Tensor | None = None) -> torch.Tensor:
@@ -160,9 +129,8 @@ class FloorNetModel(nn.Module):
             h = layer(h)
             skips.append(h)
         for i in (2, 1, 0):
-            if i == self.people_levels - 1:
-                branch = h
-            h = _up(self.up[i], h, skips[i])
+            h = F.interpolate(h, size=skips[i].shape[-2:], mode="bilinear", align_corners=False)
+            h = self.up[i](torch.cat((h, skips[i]), dim=1))
         if self.full is None:
             logits = F.interpolate(self.head(h), size=x.shape[-2:], mode="bilinear",
                                    align_corners=False)
@@ -170,10 +138,4 @@ class FloorNetModel(nn.Module):
             h = F.interpolate(h, size=x.shape[-2:], mode="bilinear", align_corners=False)
             logits = self.head(self.full(torch.cat((h, x), dim=1)))
         logits = logits.float()
-        if self.people_levels:
-            for i in reversed(range(self.people_levels)):
-                branch = _up(self.people_up[i], branch, skips[i])
-            person = F.interpolate(self.people_head(branch), size=x.shape[-2:], mode="bilinear",
-                                   align_corners=False)
-            return logits, person.float()
         return (logits[:, :self.steps], logits[:, self.steps:]) if self.people else (logits, None)

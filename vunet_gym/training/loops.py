@@ -479,9 +479,7 @@ class FloorNetTrainConfig(TrainConfig):
     the share of frames whose floor on one side of a random ground line is another frame's
     floor (:func:`~vunet_gym.training.floor_transplant.transplant_floor`).
     ``footprint_weight``: weight of a second loss on what the floor shield decides from the
-    maps (:func:`footprint_loss`; 0: none). ``people_only``: train only the people maps' own
-    decoder levels and head (a model with ``people_levels``); every other weight and BatchNorm
-    statistic stays as given, so the floor maps stay bit for bit those of the model given."""
+    maps (:func:`footprint_loss`; 0: none)."""
 
     flip: bool = True
     near_weight: float = 0.0
@@ -489,7 +487,6 @@ class FloorNetTrainConfig(TrainConfig):
     edges: str = "label"
     transplant: float = 0.0
     footprint_weight: float = 0.0
-    people_only: bool = False
 
     def __post_init__(self) -> None:
         if self.edges not in EDGES:
@@ -588,14 +585,7 @@ def train_floornet(model: FloorNetModel, train: Dataset, val: Dataset,
         masks = torch.from_numpy(path_masks(FOOTPRINT_TWISTS, model.steps, size=size)).flatten(2)
         pixels = masks.any(dim=0).any(dim=0).nonzero()[:, 0]
         masks, pixels = masks[..., pixels].to(config.device), pixels.to(config.device)
-    if config.people_only:
-        if not model.people_levels:
-            raise ValueError("people_only trains a FloorNet's own people decoder levels; this "
-                             "one has none (people_levels 0)")
-        model.requires_grad_(False)
-        for part in (model.people_up, model.people_head):
-            part.requires_grad_(True)
-    opt = torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=config.lr)
+    opt = torch.optim.Adam(model.parameters(), lr=config.lr)
 
     def logits_of(batch: Batch) -> torch.Tensor:
         out = model(batch["image"], batch.get("twist"))
@@ -609,9 +599,6 @@ def train_floornet(model: FloorNetModel, train: Dataset, val: Dataset,
 
     def step(batch: Batch, gen: torch.Generator, _: int) -> dict[str, float]:
         batch = dict(batch)
-        if config.people_only:  # the floor's BatchNorm statistics stay the given model's
-            model.eval()
-            model.people_up.train()
         if config.flip:
             mask = (torch.rand(len(batch["image"]), generator=gen) < 0.5).to(config.device)
             for key in ("image", "floor", "person"):

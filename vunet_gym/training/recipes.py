@@ -219,8 +219,7 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
                 edge_weight: float = 0.0, edges: str = "label", full_res: bool = False,
                 footprint_weight: float = 0.0, people_head: bool = False,
                 extra_kinds: tuple[str, ...] = (), init_from: str | Path | None = None,
-                people_levels: int = 0, people_only: bool = False, progress: bool = True,
-                restart: bool = False) -> dict[str, Any]:
+                progress: bool = True, restart: bool = False) -> dict[str, Any]:
     """Train ``name`` (see the module docstring), save its weights and card; returns the card.
     ``weights_dir`` None: ``RUNS/weights``; ``width`` None: ``GONET_WIDTH`` for gonet,
     ``DEFAULT_WIDTH`` for the others; ``gan_epochs`` (gonet): the GAN stage's epochs, None =
@@ -240,10 +239,7 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
     more data kinds whose every training frame it also trains on (e.g. ``("doorway",)``; the
     validation frames stay those of ``FUTURE_FLOOR_KINDS``, so validation scores compare);
     ``init_from`` (floornet-future): a trained net of the same architecture to fine-tune, which
-    may lack the people head (:meth:`~vunet_gym.models.floornet.FloorNetModel.start_from`);
-    ``people_levels`` (with ``people_head``): decoder levels of the people maps' own (0-3);
-    ``people_only`` (with ``people_levels`` and ``init_from``): train the people maps alone, the
-    floor maps staying ``init_from``'s bit for bit.
+    may lack the people head (:meth:`~vunet_gym.models.floornet.FloorNetModel.start_from`).
     A rerun resumes from ``RUNS/NAME``'s checkpoints if its settings match (else ValueError
     naming them); ``restart`` starts afresh."""
     if name not in NAMES:
@@ -269,12 +265,6 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
     if people_head and name not in FUTURE_FLOORNETS:
         raise ValueError(f"people_head applies to {', '.join(FUTURE_FLOORNETS)}, not to "
                          f"{name!r}")
-    if people_levels and not people_head:
-        raise ValueError(f"people_levels ({people_levels}) are the people head's own decoder "
-                         "levels: give people_head too")
-    if people_only and (not people_levels or init_from is None):
-        raise ValueError("people_only trains the people maps' own decoder levels of a net "
-                         "started from init_from: give people_levels > 0 and init_from too")
     if edges == "people" and (name not in FUTURE_FLOORNETS or not edge_weight):
         raise ValueError(f"edges='people' applies to {', '.join(FUTURE_FLOORNETS)} with an "
                          f"edge_weight > 0, not to {name!r} with edge_weight {edge_weight}")
@@ -294,10 +284,6 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
         identity["full_res"] = True
     if people_head:
         identity["people_head"] = True
-    if people_levels:
-        identity["people_levels"] = people_levels
-    if people_only:
-        identity["people_only"] = True
     if extra_kinds:
         identity["extra_kinds"] = sorted(extra_kinds)
     if init_from is not None:
@@ -343,13 +329,12 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
             people=(edges == "people" or people_head) and s == "train")
             for k, stride in strides[s].items()]) for s in ("train", "val"))
         model = FloorNetModel(width, 128, frames=2, steps=FUTURE_STEPS + 1, full_res=full_res,
-                              people=people_head, people_levels=people_levels)
+                              people=people_head)
         if init_from is not None:
             model.start_from(FloorNet.from_pretrained(init_from, precision="fp32").model)
         config = FloorNetTrainConfig(**common, near_weight=FUTURE_FLOOR_NEAR_WEIGHT,
                                      transplant=transplant, edge_weight=edge_weight, edges=edges,
                                      footprint_weight=footprint_weight,
-                                     people_only=people_only,
                                      identity=identity | {"kinds": kinds, "frames": len(train)})
         results = {"floornet": train_floornet(model, train, val, config)}
         card = _card(name, data, kinds, results, config, len(train))
