@@ -17,8 +17,8 @@ No fixed point: after ``hold_steps`` consecutive stops, multi-path drives the sl
 proposal ("creep") whenever the real current frame alone finds its footprint safe (p(t) >=
 p_min), and early warning passes the proposal ("release") whenever the riskiest future's p(t)
 is safe, else the proposal at the slowest of ``slow_factors`` ("creep", the second early-warning
-row) whenever that row's p(t) is, for as long as it stays so (a release or an early-warning creep
-does not end the hold; a step that passes on its own does): the predicted frames can be wrong for
+row) whenever that row's p(t) is, for as long as it stays so (a release or a creep does not end
+the hold; a step that passes on its own does): the predicted frames can be wrong for
 good on an unchanged view (blurred, or a person who never walks in), the real frame can not, so a
 shield never holds a robot still forever on a frame whose next step it finds clear. (Early
 warning on the test buildings held a careful driver 10.7 s beside a person its future maps kept
@@ -294,8 +294,7 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
         info.setdefault("cost", float(info.get("collision", False) or info.get("fall", False)))
         info["shield"] = verdict
         self._obs = obs
-        keeps_hold = verdict["source"] == "release" or (verdict["source"] == "creep"
-                                                        and self.mode == "early_warning")
+        keeps_hold = verdict["source"] in ("release", "creep")
         self._stops = self._stops + 1 if verdict["stop"] else self._stops if keeps_hold else 0
         return obs, reward, terminated, truncated, info
 
@@ -367,8 +366,8 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
                 and dc.first_safe(row, self.p_min, 0) == 0)
 
     def _hold_applies(self, proposed: np.ndarray) -> bool:
-        """The hold rule applies: ``hold_steps`` stops in a row (releases and early warning's
-        creeps included) of a proposal that drives forward (``decision.CREEP``)."""
+        """The hold rule applies: ``hold_steps`` stops in a row (releases and creeps
+        included) of a proposal that drives forward (``decision.CREEP``)."""
         return (self.hold_steps is not None and self._stops >= self.hold_steps
                 and proposed[0] > dc.CREEP)
 

@@ -289,12 +289,16 @@ def test_multipath_slows_the_proposal_before_it_steers():
 
 
 def test_a_stop_is_not_a_fixed_point_on_a_clear_real_frame():
-    """Every predicted frame says blocked (a VUNet blur that never changes), the real frame says
-    clear: after ``hold_steps`` stops the slowest slowed proposal creeps on, and the counter
-    starts again after it; with an unsafe real frame the stop holds."""
-    shield = shielded(lambda v, w, s: 0.1, slow_factors=(0.5, 0.25), hold_steps=3)
-    sources = [step(shield, [0.3, 0.0])["source"] for _ in range(8)]
-    assert sources == ["stop"] * 3 + ["creep"] + ["stop"] * 3 + ["creep"]
+    """The predicted frames straight ahead say blocked (a VUNet blur that never changes), the
+    real frame says clear: after ``hold_steps`` stops the slowest slowed proposal creeps on,
+    and goes on creeping (a creep does not end the hold); a proposal that passes on its own (a
+    curve, clear here) ends it; with an unsafe real frame the stop holds."""
+    shield = shielded(lambda v, w, s: 0.9 if w > 0 and v < 0.5 else 0.1,  # paths: v 0.5
+                      slow_factors=(0.5, 0.25), hold_steps=3)
+    sources = [step(shield, [0.3, 0.0])["source"] for _ in range(6)]
+    assert sources == ["stop"] * 3 + ["creep"] * 3
+    assert step(shield, [0.3, 0.2])["source"] == "proposed"  # passes on its own: the hold ends
+    assert [step(shield, [0.3, 0.0])["source"] for _ in range(4)] == ["stop"] * 3 + ["creep"]
     blocked = shielded(lambda v, w, s: 0.1, now=0.1, slow_factors=(0.5, 0.25), hold_steps=3)
     assert all(step(blocked, [0.3, 0.0])["source"] == "stop" for _ in range(6))
     shield.close()
