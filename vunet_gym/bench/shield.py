@@ -72,7 +72,7 @@ class Nets:
     vunet: VUNet
     gonet: GONet
     floornet: FloorNet
-    futures: dict[str, FloorNet]  # the floor shield's two-frame nets, mirror as it loads them
+    futures: dict[str, FloorNet]  # the floor shield's two-frame FloorNet of each mode, with its mirror
     weights: str
     runtime: rt.Runtime
 

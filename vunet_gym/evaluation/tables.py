@@ -25,8 +25,7 @@ folder (default: the shipped ones). Conventions:
   frame t - k (one-frame), or on the two-frame FloorNets' maps of k periods ahead (future:
   ``floornet-future``, early warning's net; future-wide: ``floornet-future-wide``, multi-path's;
   each when its weights are there, also at the floor shield's multi-path threshold
-  ``FLOOR_P_MIN``, and, where the floor shield runs a net with a mirror consensus
-  (``FLOOR_MIRROR``), that net's maps so too); k = 0 is the real frame itself.
+  ``FLOOR_P_MIN``); k = 0 is the real frame itself.
 """
 
 from __future__ import annotations
@@ -52,7 +51,7 @@ from vunet_gym.models.footprint import footprint_scores, label_mask, pose_after_
 from vunet_gym.models.images import to_float, to_uint8
 from vunet_gym.models.pretrained import FloorNet, GONet, VUNet
 from vunet_gym.provenance import WEIGHTS_DIR
-from vunet_gym.shields.floor_shield import FLOOR_MIRROR, FLOOR_P_MIN, FLOOR_WEIGHTS
+from vunet_gym.shields.floor_shield import FLOOR_P_MIN
 from vunet_gym.training.recipes import weights_file
 
 # Table II rows: (label, SNet weights, DNet: None | "of" | the DNet family name)
@@ -131,16 +130,9 @@ class Models:
         self.gonet_t = GONet.from_pretrained(gonet_t) if gonet_t.is_file() else None
         floornet = self.dir / "floornet.safetensors"
         self.floornet = FloorNet.from_pretrained(floornet) if floornet.is_file() else None
-        self.futures = {}
-        for way, stem in FUTURE_WAYS.items():
-            path = self.dir / f"{stem}.safetensors"
-            if path.is_file():
-                self.futures[way] = FloorNet.from_pretrained(path)
-                mirror = next((FLOOR_MIRROR[mode] for mode, shipped in FLOOR_WEIGHTS.items()
-                               if shipped == stem), None)
-                if mirror is not None:  # the floor shield's maps of this net
-                    self.futures[f"{way} mirror-{mirror}"] = FloorNet.from_pretrained(
-                        path, mirror=mirror)
+        self.futures = {way: FloorNet.from_pretrained(self.dir / f"{stem}.safetensors")
+                        for way, stem in FUTURE_WAYS.items()
+                        if (self.dir / f"{stem}.safetensors").is_file()}
 
     def floor_traversability(self, images: np.ndarray) -> np.ndarray:
         """(N,) FloorNet's score of the one-bit label's footprint in uint8 frames (N, S, S, 3)."""
@@ -150,8 +142,7 @@ class Models:
         """(N,) scores of the label's footprint at frame t seen from frame t - k, by geometry:
         the rectangle ahead of the pose the k commanded twists reach, placed in frame t - k's
         view, on the one-frame FloorNet's map of frame t - k (``"one-frame"``) and on the
-        two-frame FloorNets' maps of k periods ahead (``FUTURE_WAYS``, and "WAY mirror-M" with
-        the floor shield's mirror consensus M); each if its weights are
+        two-frame FloorNets' maps of k periods ahead (``FUTURE_WAYS``); each if its weights are
         there. ``targets`` are :func:`_targets` of ``k``."""
         masks = np.stack([label_mask(pose=tuple(pose_after_twists(tw))) for tw in targets.twists])
         now = targets.images[:, 1]  # frame t - k (images hold t-k-1 .. t)
@@ -297,7 +288,7 @@ def evaluate(root: str, out: str, weights_dir: Path = WEIGHTS_DIR, per_class: in
         for k, t in by_k.items():
             for way, p in models.geometric_scores(t, k).items():
                 rows = {way: 0.5} | ({f"{way} (p > {p_shield:g})": p_shield}
-                                     if way in models.futures else {})
+                                     if way in FUTURE_WAYS else {})
                 for row, p_min in rows.items():
                     results["floor_geometry"].setdefault(row, {}).setdefault(name, {})[k] = \
                         _accuracy(p, t.labels, p_min)
