@@ -72,7 +72,7 @@ class Nets:
     vunet: VUNet
     gonet: GONet
     floornet: FloorNet
-    futures: dict[str, FloorNet]  # the floor shield's two-frame FloorNet of each mode, with its mirror
+    futures: dict[str, FloorNet]  # the floor shield's two-frame FloorNet of each mode
     weights: str
     runtime: rt.Runtime
 
@@ -84,7 +84,7 @@ class Nets:
 def _nets(width: int | None, runtime: rt.Runtime) -> Nets:
     """The shipped nets (``width`` None, if present; else the API's default width) or random-init
     nets of ``width`` (seeded: the same on every runtime), at ``runtime``'s precision."""
-    from vunet_gym.shields.floor_shield import FLOOR_MIRROR, FLOOR_WEIGHTS
+    from vunet_gym.shields.floor_shield import FLOOR_WEIGHTS
 
     precision = runtime.precision
     if width is None:
@@ -93,9 +93,7 @@ def _nets(width: int | None, runtime: rt.Runtime) -> Nets:
                         GONet.from_pretrained(precision=precision),
                         FloorNet.from_pretrained(precision=precision),
                         {mode: FloorNet.from_pretrained(shipped_weights(FLOOR_WEIGHTS[mode]),
-                                                        precision=precision,
-                                                        mirror=FLOOR_MIRROR[mode])
-                         for mode in MODES},
+                                                        precision=precision) for mode in MODES},
                         "shipped", runtime)
         except FileNotFoundError:
             pass
@@ -104,8 +102,7 @@ def _nets(width: int | None, runtime: rt.Runtime) -> Nets:
     future = FloorNetModel(width or FLOORNET_WIDTH, 128, frames=2, steps=5)
     return Nets(VUNet(**size, precision=precision), GONet(**size, precision=precision),
                 FloorNet(**size, precision=precision),
-                {mode: FloorNet(future, precision=precision, mirror=FLOOR_MIRROR[mode])
-                 for mode in MODES}, "random-init", runtime)
+                dict.fromkeys(MODES, FloorNet(future, precision=precision)), "random-init", runtime)
 
 
 class Entry(NamedTuple):
