@@ -62,9 +62,6 @@ stops 25.0 against 26.3 %, noisy 15.4 against 18.9 % (Crossing alone slightly wo
 score is its lowest pixel, and FloorNet's errors are missed obstacles more than false ones, so
 the paper's 0.5 is too low here."""
 
-FLOOR_MIRROR: dict[str, str | None] = {"multipath": None, "early_warning": None}
-"""The mirror consensus (``vunet_gym.FloorNet``'s ``mirror``) of the shipped net of each mode."""
-
 STEER_MARGIN = 0.05
 """Metres added to the disc's radius on the paths the shield steers into (multi-path, until a
 hold; module docstring)."""
@@ -109,7 +106,7 @@ class FloorShield(Shield):
     Args:
         env, mode, and the keyword arguments of :class:`~vunet_gym.shields.base.Shield`.
         floornet: a :class:`FutureFloorEstimator`; None loads the shipped weights of ``mode``
-            (``FLOOR_WEIGHTS``, with the mirror consensus ``FLOOR_MIRROR``).
+            (``FLOOR_WEIGHTS``).
         lookahead: metres of floor beyond each period's travel that must be free.
         p_min: the traversable-probability threshold; None: ``FLOOR_P_MIN`` of ``mode``.
         keep_reach: multi-path: slowed proposals keep the proposal's reach (module docstring);
@@ -132,8 +129,8 @@ class FloorShield(Shield):
         super().__init__(env, mode, p_min=p_min, **shield_kwargs)  # (refuses an unknown mode)
         if not lookahead >= 0.0:
             raise ValueError(f"lookahead must be >= 0 m, got {lookahead}")
-        self.floornet = (_pretrained("FloorNet", FLOOR_WEIGHTS[mode], mirror=FLOOR_MIRROR[mode])
-                         if floornet is None else floornet)
+        self.floornet = (_pretrained("FloorNet", FLOOR_WEIGHTS[mode]) if floornet is None
+                         else floornet)
         if self.floornet.steps < self.horizon + 1:
             raise ValueError(f"horizon {self.horizon} needs a FloorNet of >= {self.horizon + 1} "
                              f"maps; this one gives {self.floornet.steps}")

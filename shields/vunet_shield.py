@@ -62,18 +62,17 @@ class TraversabilityEstimator(Protocol):
     # ``vunet_gym.GONet.sequences``: uint8 (B, T, S, S, 3) and an LSTM state -> ((B, T), state).
 
 
-def _pretrained(name: str, weights: str | None = None, **options: Any) -> Any:
+def _pretrained(name: str, weights: str | None = None) -> Any:
     """``vunet_gym.api.<name>.from_pretrained()`` (of the shipped ``weights`` file stem, None =
-    the default; with the class's ``options``) on this machine's runtime
-    (``vunet_gym.models.runtime.choose_runtime``), with an error that says what to pass
-    instead."""
+    the default) on this machine's runtime (``vunet_gym.models.runtime.choose_runtime``), with
+    an error that says what to pass instead."""
     try:
         from vunet_gym.models import pretrained as api
         from vunet_gym.models.runtime import choose_runtime, on_runtime
 
         runtime = choose_runtime()
         path = None if weights is None else api.shipped_weights(weights)
-        net = getattr(api, name).from_pretrained(path, precision=runtime.precision, **options)
+        net = getattr(api, name).from_pretrained(path, precision=runtime.precision)
         return net if name == "VUNet" else on_runtime(net, runtime)
     except (ImportError, FileNotFoundError, OSError) as e:
         raise RuntimeError(f"VUNetShield needs {name.lower()}= or the shipped weights "

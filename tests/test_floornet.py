@@ -45,29 +45,6 @@ def test_floor_probabilities_contract_and_bad_inputs():
             net.floor(bad)
 
 
-def test_mirror_consensus_combines_the_maps_of_the_mirrored_frames(tmp_path):
-    from vunet_gym.models.floornet import FloorNetModel
-
-    torch.manual_seed(0)
-    model = FloorNetModel(4, 128, frames=2, steps=5)
-    plain, low, mean = (FloorNet(model, precision="fp32", mirror=m) for m in (None, "min", "mean"))
-    rng = np.random.default_rng(0)
-    prev, cur = rng.integers(0, 256, (2, 2, 128, 128, 3), dtype=np.uint8)
-    twist = np.array([[0.3, 0.5], [0.2, -0.4]], np.float32)
-    maps = plain.future(prev, cur, twist)
-    mirrored = plain.future(prev[:, :, ::-1], cur[:, :, ::-1], twist * [1, -1])[..., ::-1]
-    assert not np.allclose(maps, mirrored, atol=1e-3)  # a second estimate, not the same one
-    np.testing.assert_allclose(low.future(prev, cur, twist), np.minimum(maps, mirrored),
-                               atol=1e-6)
-    np.testing.assert_allclose(mean.future(prev, cur, twist), (maps + mirrored) / 2, atol=1e-6)
-    low.save_pretrained(tmp_path / "f.safetensors", {"name": "floornet-future"})
-    loaded = FloorNet.from_pretrained(tmp_path / "f.safetensors", precision="fp32", mirror="min")
-    np.testing.assert_allclose(loaded.future(prev, cur, twist), low.future(prev, cur, twist),
-                               atol=1e-6)
-    with pytest.raises(ValueError, match="mirror must be None or one of"):
-        FloorNet(model, mirror="max")
-
-
 def test_a_floor_marker_ahead_lands_in_the_swept_footprint():
     """Straight at 0.5 m/s: the disc covers 0.167 m + LOOKAHEAD of new floor; a marker 0.25 m
     ahead of the centre is inside, one 0.6 m ahead and one 0.35 m to the side are not, and the

@@ -198,15 +198,13 @@ class _Pretrained(Generic[M]):
         *,
         device: str | torch.device = "cpu",
         precision: Precision = "auto",
-        **options: Any,
     ) -> Self:
         """Load safetensors weights and their JSON card (default: the shipped
-        ``vunet_gym/weights/<vunet|gonet>.safetensors``); no network access. ``options``: more
-        keyword arguments of the class (e.g. FloorNet's ``mirror``)."""
+        ``vunet_gym/weights/<vunet|gonet>.safetensors``); no network access."""
         path = Path(path) if path is not None else shipped_weights(cls._name)
         model = cls._build(load_card(path, cls._name)["config"])
         model.load_state_dict(safetensors.torch.load_file(path))
-        return cls(model, device=device, precision=precision, **options)
+        return cls(model, device=device, precision=precision)
 
     def save_pretrained(self, path: str | Path, card: dict[str, Any]) -> None:
         """Write the weights (safetensors) at ``path`` and ``card`` plus the architecture
@@ -465,24 +463,14 @@ class GONet(_Pretrained[GONetModel]):
         return probs.cpu().numpy(), state
 
 
-MIRRORS = ("min", "mean")  # FloorNet's mirror consensus: how two estimates combine
-
-
 class FloorNet(_Pretrained[FloorNetModel]):
     """Drivable-floor probabilities of front-lens frames (1 = floor the robot's footprint could
     occupy), a dense traversability estimator trained on the simulator's per-pixel labels.
-
-    Mirror consensus (``mirror``, two-frame nets): the buildings are left-right symmetric in
-    distribution and FloorNet trains on mirrored frames too (the twist's omega negated), so the
-    maps of the mirrored frames, mirrored back, are a second estimate of the same floor with
-    errors of their own. ``future`` runs both as one batch and returns their pixel-wise
-    minimum ("min": floor only where both read floor) or mean ("mean").
 
     Args:
         model: a trained ``FloorNetModel``; None builds an untrained one from ``width`` and
             ``image_size``.
         device, precision: as for ``VUNet``.
-        mirror: None, or one of ``MIRRORS``: ``future``'s mirror consensus.
     """
 
     _name = "floornet"
@@ -495,14 +483,10 @@ class FloorNet(_Pretrained[FloorNetModel]):
         image_size: int = 128,
         device: str | torch.device = "cpu",
         precision: Precision = "auto",
-        mirror: str | None = None,
     ) -> None:
         if model is None:
             model = FloorNetModel(width, image_size)
-        if mirror is not None and mirror not in MIRRORS:
-            raise ValueError(f"mirror must be None or one of {MIRRORS}, got {mirror!r}")
         self.image_size = model.config["image_size"]
-        self.mirror = mirror
         super().__init__(model, device, precision)
 
     @classmethod
@@ -556,8 +540,7 @@ class FloorNet(_Pretrained[FloorNetModel]):
 
         Returns:
             (N, steps, H, W) float32 numpy array in [0, 1]: map k is the probability that the
-            floor a pixel sees is drivable k periods from now (with ``mirror``: the consensus of
-            the frames' and their mirror images' maps, class docstring).
+            floor a pixel sees is drivable k periods from now.
         """
         self._needs(2, "future")
         a = _images(prev, "prev", self.image_size, batch=True).tensor
@@ -567,17 +550,10 @@ class FloorNet(_Pretrained[FloorNetModel]):
         if not len(a) == len(b) == len(tw):
             raise ValueError(f"prev, cur and twist hold {len(a)}, {len(b)} and {len(tw)} items; "
                              "they must match")
-        x = torch.cat((a, b), dim=1)
-        if self.mirror is not None:  # the mirrored frames and twists as a second half
-            x, tw = torch.cat((x, x.flip(-1))), torch.cat((tw, tw * tw.new_tensor([1.0, -1.0])))
         r = self._runner
         with r.running():
-            p = torch.sigmoid(r.fast(r.put(x), tw.to(r.device)).float())
-        if self.mirror is not None:
-            p, back = p.chunk(2)
-            back = back.flip(-1)
-            p = torch.minimum(p, back) if self.mirror == "min" else (p + back) / 2
-        return p.cpu().numpy()
+            logits = r.fast(r.put(torch.cat((a, b), dim=1)), tw.to(r.device))
+        return torch.sigmoid(logits.float()).cpu().numpy()
 
 
 def decision_latency(
