@@ -15,9 +15,10 @@ A shield sits between a driver (teleoperator or policy) and the env. Each ``step
 
 No fixed point: after ``hold_steps`` consecutive stops, multi-path drives the slowest slowed
 proposal ("creep") whenever the real current frame alone finds its footprint safe (p(t) >=
-p_min), and early warning passes the proposal ("release") whenever the riskiest future's p(t)
-is safe, else the proposal at the slowest of ``slow_factors`` ("creep", the second early-warning
-row) whenever that row's p(t) is, for as long as it stays so (a release or a creep does not end
+``p_creep``), and early warning passes the proposal ("release") whenever the riskiest future's
+p(t) >= p_min, else the proposal at the slowest of ``slow_factors`` ("creep", the second
+early-warning row) whenever that row's p(t) >= ``p_creep``, for as long as it stays so (a
+release or a creep does not end
 the hold; a step that passes on its own does): the predicted frames can be wrong for
 good on an unchanged view (blurred, or a person who never walks in), the real frame can not, so a
 shield never holds a robot still forever on a frame whose next step it finds clear. (Early
@@ -25,6 +26,9 @@ warning on the test buildings held a careful driver 10.7 s beside a person its f
 walking into the path, docs/experiments.md, session 18; on the validation buildings the floor
 maps held careful drivers 30-45 s at doorways whose floor seam or door jamb they read as blocked
 within the riskiest future's first 0.27 m, but not within a creep's 0.15 m, session 27.)
+The creep's own threshold ``p_creep`` may be lower than ``p_min``: a creep drives 1/4 of the
+proposal's speed for one period and is judged again the next (the floor shield's 0.5 freed the
+validation doorways whose seams its maps read 0.57-0.62, session 28).
 
 Fail safe, for genuine prediction failures only: if scoring raises one of ``PREDICTION_ERRORS``
 (what a numerical runtime raises: torch's RuntimeError, FloatingPointError, MemoryError; a
@@ -190,6 +194,8 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
         hold_steps: stops in a row after which multi-path creeps on (the slowest slowed
             proposal; needs ``slow_factors``) and early warning releases the proposal, or creeps
             on, when the real frame finds the next period safe (module docstring; None = never).
+        p_creep: the creep's threshold on its real-frame p(t), in [0, p_min] (module
+            docstring); None = ``p_min``.
         seed: seed of the shield's own generator ``self.rng``.
         lazy_paths: score only the rows a decision needs, with the same decision (module
             docstring); None = the class's ``lazy_paths``, False = score every row every step.
@@ -205,13 +211,14 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
                  stop_steps: int | None = None, steer_steps: int | None = None,
                  turn_on_stop: bool = True, stop_turn: float = 0.0, max_reverse: float = 0.05,
                  intervention_penalty: float = 0.0, slow_factors: tuple[float, ...] = SLOW_FACTORS,
-                 hold_steps: int | None = HOLD_STEPS, seed: int = 0,
-                 lazy_paths: bool | None = None) -> None:
+                 hold_steps: int | None = HOLD_STEPS, p_creep: float | None = None,
+                 seed: int = 0, lazy_paths: bool | None = None) -> None:
         gym.utils.RecordConstructorArgs.__init__(  # for env.spec; a subclass records first
             self, mode=mode, p_min=p_min, horizon=horizon, v_max=v_max, w0=w0, paths=paths,
             stop_steps=stop_steps, steer_steps=steer_steps, turn_on_stop=turn_on_stop,
             stop_turn=stop_turn, max_reverse=max_reverse, intervention_penalty=intervention_penalty,
-            slow_factors=slow_factors, hold_steps=hold_steps, seed=seed, lazy_paths=lazy_paths)
+            slow_factors=slow_factors, hold_steps=hold_steps, p_creep=p_creep, seed=seed,
+            lazy_paths=lazy_paths)
         gym.Wrapper.__init__(self, env)
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
@@ -240,6 +247,9 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self.slow_names = dc.slow_names(self.slow_factors)
         self.creep_factor = min(slow_factors, default=None)  # the slowest slowed proposal
         self.hold_steps = hold_steps
+        if p_creep is not None and not 0.0 <= p_creep <= p_min:
+            raise ValueError(f"p_creep must be in [0, p_min] = [0, {p_min}], got {p_creep}")
+        self.p_creep = p_min if p_creep is None else p_creep
         if lazy_paths is not None:
             self.lazy_paths = lazy_paths
         self._stops = 0  # consecutive stop verdicts applied
@@ -333,9 +343,9 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
         ``hold_steps`` stops releases the proposal, else creeps on (row 1, its twist ``creep``
         (1, 2), or (0, 2) without a creep row), if the real frame allows (module docstring)."""
         choice = dc.decide_early_warning(p[:1], proposed, self.p_min, self.stop_steps, stopped)
-        if self._moves_on(choice, proposed, p[:1]):
+        if self._moves_on(choice, proposed, p[:1], self.p_min):
             return dc.Decision(np.asarray(proposed, np.float32), "release", choice.alarm, False)
-        if len(creep) and self._moves_on(choice, proposed, p[1:]):
+        if len(creep) and self._moves_on(choice, proposed, p[1:], self.p_creep):
             return dc.Decision(creep[0].astype(np.float32), "creep", choice.alarm, False)
         return choice
 
@@ -354,16 +364,18 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
         i = dc.first_safe(p_slow, self.p_min, self.stop_steps)
         if i is not None:
             return dc.Decision(slow[i].astype(np.float32), self.slow_names[i], choice.alarm, False)
-        if self._moves_on(choice, proposed, p_slow[-1:]):
+        if self._moves_on(choice, proposed, p_slow[-1:], self.p_creep):
             return dc.Decision(slow[-1].astype(np.float32), "creep", choice.alarm, False)
         return choice
 
-    def _moves_on(self, choice: dc.Decision, proposed: np.ndarray, row: np.ndarray) -> bool:
+    def _moves_on(self, choice: dc.Decision, proposed: np.ndarray, row: np.ndarray,
+                  threshold: float) -> bool:
         """The no-fixed-point rule (module docstring): ``choice`` stops a proposal that drives
         forward, the robot has been held ``hold_steps`` stops in a row (``_hold_applies``), and
-        the real frame finds ``row`` (1, H + 1), what would move on instead, safe: p(t)."""
+        the real frame finds ``row`` (1, H + 1), what would move on instead, safe: p(t) >=
+        ``threshold``."""
         return (choice.stop and self._hold_applies(proposed)
-                and dc.first_safe(row, self.p_min, 0) == 0)
+                and dc.first_safe(row, threshold, 0) == 0)
 
     def _hold_applies(self, proposed: np.ndarray) -> bool:
         """The hold rule applies: ``hold_steps`` stops in a row (releases and creeps

@@ -62,6 +62,14 @@ stops 25.0 against 26.3 %, noisy 15.4 against 18.9 % (Crossing alone slightly wo
 score is its lowest pixel, and FloorNet's errors are missed obstacles more than false ones, so
 the paper's 0.5 is too low here."""
 
+FLOOR_P_CREEP: dict[str, float | None] = {"multipath": 0.5, "early_warning": 0.5}
+"""The creep's threshold of each mode (``Shield``'s ``p_creep``; None = ``p_min``), chosen on the
+validation buildings (docs/experiments.md, session 28): the paper's 0.5. At every multi-path
+hold traced there, a doorway seam the label calls floor, the creep's p(t) read 0.57-0.62, under
+p_min 0.8. At 0.5, 20 episodes per cell, Static / Pedestrians / Crossing: careful false stops
+20.6 / 11.7 / 11.3 % against 31.4 / 16.5 / 20.3 % (multi-path) and 4.8 / 3.6 / 4.9 % against
+14.6 / 3.7 / 5.1 % (early warning), the same reckless charges hitting (9 and 1 of 60)."""
+
 STEER_MARGIN = 0.05
 """Metres added to the disc's radius on the paths the shield steers into (multi-path, until a
 hold; module docstring)."""
@@ -109,6 +117,7 @@ class FloorShield(Shield):
             (``FLOOR_WEIGHTS``).
         lookahead: metres of floor beyond each period's travel that must be free.
         p_min: the traversable-probability threshold; None: ``FLOOR_P_MIN`` of ``mode``.
+        p_creep: the creep's threshold; None: ``FLOOR_P_CREEP`` of ``mode``, at most ``p_min``.
         keep_reach: multi-path: slowed proposals keep the proposal's reach (module docstring);
             False scores each row on its own travel plus ``lookahead``.
         steer_margin: multi-path: metres added to the disc's radius on the paths the shield
@@ -117,16 +126,20 @@ class FloorShield(Shield):
 
     def __init__(self, env: gym.Env, mode: str = "multipath",
                  floornet: FutureFloorEstimator | None = None, lookahead: float = LOOKAHEAD,
-                 p_min: float | None = None, keep_reach: bool = True,
-                 steer_margin: float = STEER_MARGIN,
+                 p_min: float | None = None, p_creep: float | None = None,
+                 keep_reach: bool = True, steer_margin: float = STEER_MARGIN,
                  **shield_kwargs: Any) -> None:
         gym.utils.RecordConstructorArgs.__init__(self, mode=mode, floornet=floornet,
                                                  lookahead=lookahead, p_min=p_min,
+                                                 p_creep=p_creep,
                                                  keep_reach=keep_reach,
                                                  steer_margin=steer_margin, **shield_kwargs,
                                                  _disable_deepcopy=True)
         p_min = FLOOR_P_MIN.get(mode, FLOOR_P_MIN["multipath"]) if p_min is None else p_min
-        super().__init__(env, mode, p_min=p_min, **shield_kwargs)  # (refuses an unknown mode)
+        if p_creep is None and FLOOR_P_CREEP.get(mode) is not None:
+            p_creep = min(FLOOR_P_CREEP[mode], p_min)  # never over the shield's own threshold
+        super().__init__(env, mode, p_min=p_min, p_creep=p_creep,
+                         **shield_kwargs)  # (refuses an unknown mode)
         if not lookahead >= 0.0:
             raise ValueError(f"lookahead must be >= 0 m, got {lookahead}")
         self.floornet = (_pretrained("FloorNet", FLOOR_WEIGHTS[mode]) if floornet is None

@@ -305,6 +305,20 @@ def test_a_stop_is_not_a_fixed_point_on_a_clear_real_frame():
     blocked.close()
 
 
+def test_the_creep_needs_its_real_frame_over_p_creep_only():
+    """The real frame reads 0.6, under p_min 0.8: the robot stays held unless the creep's own
+    threshold ``p_creep`` is under 0.6, in either mode; p_creep over p_min is refused."""
+    for mode in ("multipath", "early_warning"):
+        for p_creep, after in ((None, "stop"), (0.5, "creep"), (0.7, "stop")):
+            shield = shielded(lambda v, w, s: 0.1, mode=mode, now=0.6, p_min=0.8,
+                              p_creep=p_creep, slow_factors=(0.5, 0.25), hold_steps=3)
+            sources = [step(shield, [0.3, 0.0])["source"] for _ in range(5)]
+            assert sources == ["stop"] * 3 + [after] * 2, (mode, p_creep)
+            shield.close()
+    with pytest.raises(ValueError, match="p_creep must be in"):
+        shielded(lambda v, w, s: 0.1, p_min=0.5, p_creep=0.6)
+
+
 def test_early_warning_releases_a_held_proposal_while_the_real_frame_is_clear():
     """Early warning, the predicted frames straight ahead blocked, the real frame clear: after
     ``hold_steps`` stops the proposal passes as long as the real frame stays clear (the hold
