@@ -43,7 +43,8 @@ def _eval_shield(args: argparse.Namespace) -> None:
                      seed=args.seed, split=args.split, mode=args.mode, p_min=args.p_min,
                      depth_threshold=args.depth_threshold, fit_frames=args.fit_frames,
                      extra={k: v for k, v in (("stop_steps", args.stop_steps),
-                                              ("steer_steps", args.steer_steps)) if v is not None})
+                                              ("steer_steps", args.steer_steps),
+                                              ("p_creep", args.p_creep)) if v is not None})
     if args.sweep_p_min:
         from vunet_gym.evaluation.operating_curve import sweep_p_min
 
@@ -147,6 +148,9 @@ def add_shield_commands(sub: argparse._SubParsersAction) -> None:
     ev.add_argument("--p-min", type=float, default=None, help="traversable-probability "
                     "threshold of every shield (default: each shield's own: the paper's 0.5, "
                     "floor's 0.8 in multi-path and 0.7 in early warning)")
+    ev.add_argument("--p-creep", type=float, default=None, help="the creep's threshold after "
+                    "a hold, at most p_min (default: each shield's own: p_min, the floor "
+                    "shield's 0.5)")
     ev.add_argument("--stop-steps", type=int, default=None,
                     help="stop window p(t) .. p(t + N) (default: the shield's, "
                     "shields.base.STOP_STEPS)")
