@@ -18,11 +18,11 @@ proposal ("creep") whenever the real current frame alone finds its footprint saf
 ``p_creep``), and early warning passes the proposal ("release") whenever the riskiest future's
 p(t) >= p_min, else the proposal at the slowest of ``slow_factors`` ("creep", the second
 early-warning row) whenever that row's p(t) >= ``p_creep``, for as long as it stays so (a
-release or a creep does not end
-the hold; a step that passes on its own does): the predicted frames can be wrong for
-good on an unchanged view (blurred, or a person who never walks in), the real frame can not, so a
-shield never holds a robot still forever on a frame whose next step it finds clear. (Early
-warning on the test buildings held a careful driver 10.7 s beside a person its future maps kept
+release or a creep does not end the hold; a step that passes on its own does): the predicted
+frames can be wrong for good on an unchanged view (blurred, or a person who never walks in),
+the real frame can not, so a shield never holds a robot still forever on a frame whose next
+step it finds clear. (Early warning on the test buildings held a careful driver 10.7 s beside a
+person its future maps kept
 walking into the path, docs/experiments.md, session 18; on the validation buildings the floor
 maps held careful drivers 30-45 s at doorways whose floor seam or door jamb they read as blocked
 within the riskiest future's first 0.27 m, but not within a creep's 0.15 m, session 27.)
