@@ -22,10 +22,10 @@ release or a creep does not end the hold; a step that passes on its own does): t
 frames can be wrong for good on an unchanged view (blurred, or a person who never walks in),
 the real frame can not, so a shield never holds a robot still forever on a frame whose next
 step it finds clear. (Early warning on the test buildings held a careful driver 10.7 s beside a
-person its future maps kept
-walking into the path, docs/experiments.md, session 18; on the validation buildings the floor
-maps held careful drivers 30-45 s at doorways whose floor seam or door jamb they read as blocked
-within the riskiest future's first 0.27 m, but not within a creep's 0.15 m, session 27.)
+person its future maps kept walking into the path, docs/experiments.md, session 18; on the
+validation buildings the floor maps held careful drivers 30-45 s at doorways whose floor seam or
+door jamb they read as blocked within the riskiest future's first 0.27 m, but not within a
+creep's 0.15 m, session 27.)
 The creep's own threshold ``p_creep`` may be lower than ``p_min``: a creep drives 1/4 of the
 proposal's speed for one period and is judged again the next (the floor shield's 0.5 freed the
 validation doorways whose seams its maps read 0.57-0.62, session 28).
