@@ -377,11 +377,15 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return (choice.stop and self._hold_applies(proposed)
                 and dc.first_safe(row, threshold, 0) == 0)
 
+    def _held(self) -> bool:
+        """The robot has been stopped ``hold_steps`` times in a row (releases and creeps
+        included)."""
+        return self.hold_steps is not None and self._stops >= self.hold_steps
+
     def _hold_applies(self, proposed: np.ndarray) -> bool:
-        """The hold rule applies: ``hold_steps`` stops in a row (releases and creeps
-        included) of a proposal that drives forward (``decision.CREEP``)."""
-        return (self.hold_steps is not None and self._stops >= self.hold_steps
-                and proposed[0] > dc.CREEP)
+        """The hold rule applies: the robot is ``_held`` and ``proposed`` drives forward
+        (``decision.CREEP``)."""
+        return self._held() and proposed[0] > dc.CREEP
 
     def candidates(self, proposed: np.ndarray) -> tuple[tuple[str, ...], np.ndarray]:
         """Names and twist sequences (rows, H, 2) scored for the ``proposed`` action (2,)."""

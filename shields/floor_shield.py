@@ -189,10 +189,6 @@ class FloorShield(Shield):
         out[steer] += self.steer_margin
         return out
 
-    def _held(self) -> bool:
-        """Whether the robot has been stopped ``hold_steps`` times in a row."""
-        return self.hold_steps is not None and self._stops >= self.hold_steps
-
     def _probabilities(self, obs: dict[str, np.ndarray], twists: np.ndarray) -> np.ndarray:
         if not np.array_equal(twists, np.broadcast_to(twists[:, :1], twists.shape)):
             raise ValueError("FloorShield scores rows that hold one twist for the horizon")
