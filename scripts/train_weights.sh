@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Train every shipped model on the default data sets (bash scripts/make_data.sh first) and
 # publish them into the package's weights folder, in two single-threaded lanes; GONet, on
-# DATA_x3, with two threads (16 GAN epochs, 8 for the inverse generator: about 50 min alone).
+# DATA_x3, with two threads (16 GAN epochs, 8 for the inverse generator: about 50 min alone);
+# the FloorNets at width 16 (24 for floornet-future-wide), 32-frame batches, fp32, as shipped.
 # Each run resumes from RUNS/NAME if interrupted (RUNS defaults to runs/). Shipped weights were
 # trained with Adam lr 1e-3 (the paper: 1e-4, the CLI default) to converge within minutes.
 # Exits non-zero, naming the lane and its log, if any training fails.
@@ -16,6 +17,7 @@ for needed in "$data/manifest.json" "${data}_x3/manifest.json"; do
 done
 mkdir -p "$runs"
 common=(--data "$data" --runs "$runs" --lr 1e-3 --width 8 --publish)
+floor=(--data "$data" --runs "$runs" --lr 1e-3 --batch-size 32 --fp32 --publish)
 export OMP_NUM_THREADS=1
 
 lane_a() {
@@ -24,6 +26,8 @@ lane_a() {
   vunet-gym train dnet "${common[@]}" --epochs 12
   vunet-gym train dnet-ed+s+m "${common[@]}" --epochs 3
   for m in dnet-unet+s dnet-ed+s; do vunet-gym train "$m" "${common[@]}" --epochs 2; done
+  vunet-gym train floornet "${floor[@]}" --epochs 4 --max-steps 150  # on dnet's predictions
+  vunet-gym train floornet-future-wide "${floor[@]}" --epochs 8 --max-steps 250
 }
 
 lane_b() {
@@ -31,6 +35,7 @@ lane_b() {
   OMP_NUM_THREADS=2 vunet-gym train gonet --data "${data}_x3" --runs "$runs" --lr 1e-3 \
     --width 16 --epochs 8 --gan-epochs 16 --publish
   for m in ed ed+gan unet unet+gan unet+s; do vunet-gym train "$m" "${common[@]}" --epochs 5; done
+  vunet-gym train floornet-future "${floor[@]}" --epochs 8 --max-steps 250
 }
 
 source "$(dirname "$0")/lanes.sh"

@@ -3,9 +3,13 @@
 ``vunet-gym`` is replaced on PATH by a stub that records its arguments and fails for the model
 named in ``FAIL_ON``, so the scripts' control flow is tested without training anything."""
 
+import json
 import os
 import subprocess
 from pathlib import Path
+
+from vunet_gym.cli.main import build_parser
+from vunet_gym.training.recipes import weights_file
 
 SCRIPTS = Path(__file__).resolve().parent.parent / "scripts"
 STUB = """#!/usr/bin/env bash
@@ -35,9 +39,30 @@ def test_train_weights_runs_on_a_fresh_clone_and_publishes(tmp_path):
     calls = (tmp_path / "calls.txt").read_text().splitlines()
     trained = sorted(c.split()[1] for c in calls)
     assert trained == sorted(["snet", "dnet", "dnet-ed+s+m", "dnet-unet+s", "dnet-ed+s", "gonet",
-                              "ed", "ed+gan", "unet", "unet+gan", "unet+s"])
+                              "ed", "ed+gan", "unet", "unet+gan", "unet+s", "floornet",
+                              "floornet-future", "floornet-future-wide"])
     assert all("--publish" in c.split() and "--runs runs" in c for c in calls)
     assert (tmp_path / "runs" / "lane_a.log").is_file()  # runs/ is created, not assumed
+
+
+def test_train_weights_trains_each_model_as_its_shipped_card_says(tmp_path):
+    """Each call's settings (with the CLI's defaults filled in) are the hyperparameters and
+    width recorded in the card of the weights it publishes, so the script reproduces them."""
+    assert _run(tmp_path).returncode == 0
+    for call in (tmp_path / "calls.txt").read_text().splitlines():
+        args = build_parser().parse_args(call.split())
+        card = json.loads(weights_file(args.name).with_suffix(".json").read_text())
+        hyper, config = card["hyper"], card["config"]
+        # gonet's classifier trains 20 x --epochs (recipes.train_model)
+        epochs = 20 * args.epochs if args.name == "gonet" else args.epochs
+        ran = {"epochs": epochs, "batch_size": args.batch_size, "lr": args.lr,
+               "max_steps_per_epoch": args.max_steps, "seed": args.seed}
+        assert ran == {k: hyper[k] for k in ran}, args.name
+        if args.name.startswith("floornet"):
+            assert hyper["bf16"] is False and args.fp32, args.name
+        widths = [c["width"] for c in config.values() if c] if "snet" in config else [config["width"]]
+        expected = args.width or {"floornet-future-wide": 24}.get(args.name, 16)
+        assert set(widths) == {expected}, args.name
 
 
 def test_train_weights_fails_loudly_when_a_training_fails(tmp_path):
