@@ -55,12 +55,13 @@ def test_train_weights_trains_each_model_as_its_shipped_card_says(tmp_path):
         hyper, config = card["hyper"], card["config"]
         # gonet's classifier trains 20 x --epochs (recipes.train_model)
         epochs = 20 * args.epochs if args.name == "gonet" else args.epochs
-        ran = {"epochs": epochs, "batch_size": args.batch_size, "lr": args.lr,
-               "max_steps_per_epoch": args.max_steps, "seed": args.seed}
-        assert ran == {k: hyper[k] for k in ran}, args.name
+        ran = {"epochs": epochs, "gan_epochs": args.gan_epochs, "batch_size": args.batch_size,
+               "lr": args.lr, "max_steps_per_epoch": args.max_steps, "seed": args.seed}
+        assert ran == {k: hyper.get(k) for k in ran}, args.name
         if args.name.startswith("floornet"):
             assert hyper["bf16"] is False and args.fp32, args.name
-        widths = [c["width"] for c in config.values() if c] if "snet" in config else [config["width"]]
+        nets = [c for c in config.values() if c] if "snet" in config else [config]  # VUNet's
+        widths = [net["width"] for net in nets]
         expected = args.width or {"floornet-future-wide": 24}.get(args.name, 16)
         assert set(widths) == {expected}, args.name
 
