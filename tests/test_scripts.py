@@ -9,7 +9,8 @@ import subprocess
 from pathlib import Path
 
 from vunet_gym.cli.main import build_parser
-from vunet_gym.training.recipes import weights_file
+from vunet_gym.models.pretrained import DEFAULT_WIDTH
+from vunet_gym.training.recipes import CLASSIFIER_EPOCHS, WIDTHS, weights_file
 
 SCRIPTS = Path(__file__).resolve().parent.parent / "scripts"
 STUB = """#!/usr/bin/env bash
@@ -53,16 +54,17 @@ def test_train_weights_trains_each_model_as_its_shipped_card_says(tmp_path):
         args = build_parser().parse_args(call.split())
         card = json.loads(weights_file(args.name).with_suffix(".json").read_text())
         hyper, config = card["hyper"], card["config"]
-        # gonet's classifier trains 20 x --epochs (recipes.train_model)
-        epochs = 20 * args.epochs if args.name == "gonet" else args.epochs
+        # gonet's card holds its classifier's epochs (recipes.train_model)
+        epochs = CLASSIFIER_EPOCHS * args.epochs if args.name == "gonet" else args.epochs
         ran = {"epochs": epochs, "gan_epochs": args.gan_epochs, "batch_size": args.batch_size,
                "lr": args.lr, "max_steps_per_epoch": args.max_steps, "seed": args.seed}
         assert ran == {k: hyper.get(k) for k in ran}, args.name
         if args.name.startswith("floornet"):
             assert hyper["bf16"] is False and args.fp32, args.name
-        nets = [c for c in config.values() if c] if "snet" in config else [config]  # VUNet's
+        # a VUNet card holds its SNet's and DNet's configs (DNet None for the SNet family)
+        nets = [c for c in config.values() if c] if "snet" in config else [config]
         widths = [net["width"] for net in nets]
-        expected = args.width or {"floornet-future-wide": 24}.get(args.name, 16)
+        expected = args.width or WIDTHS.get(args.name, DEFAULT_WIDTH)
         assert set(widths) == {expected}, args.name
 
 

@@ -105,6 +105,10 @@ FUTURE_FLOOR_NEAR_WEIGHT = 3.0  # floornet-future: extra weight of the floor wit
 FUTURE_KINDS, FUTURE_STRIDE, FUTURE_STEPS = ("gs2", "ped"), 6, 4  # its VUNet-predicted frames
 LABELLED_STRIDE = 2
 GONET_T_WINDOW = 6  # frames t-5 .. t: what evaluate's 4-steps-ahead targets hold
+CLASSIFIER_EPOCHS = 20  # gonet, gonet-t: the classifier's (early-stopped) epochs per epoch
+WIDTHS = {"gonet": GONET_WIDTH, "floornet": FLOORNET_WIDTH, "floornet-future": FLOORNET_WIDTH,
+          "floornet-future-wide": FLOORNET_WIDE_WIDTH}
+"""First-layer channels of a model trained without ``width``; the others: ``DEFAULT_WIDTH``."""
 
 
 def weights_file(name: str, weights_dir: Path = WEIGHTS_DIR) -> Path:
@@ -221,8 +225,8 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
                 extra_kinds: tuple[str, ...] = (), init_from: str | Path | None = None,
                 progress: bool = True, restart: bool = False) -> dict[str, Any]:
     """Train ``name`` (see the module docstring), save its weights and card; returns the card.
-    ``weights_dir`` None: ``RUNS/weights``; ``width`` None: ``GONET_WIDTH`` for gonet,
-    ``DEFAULT_WIDTH`` for the others; ``gan_epochs`` (gonet): the GAN stage's epochs, None =
+    ``weights_dir`` None: ``RUNS/weights``; ``width`` None: ``WIDTHS``, else
+    ``DEFAULT_WIDTH``; ``gan_epochs`` (gonet): the GAN stage's epochs, None =
     ``epochs``; ``bf16`` None: bfloat16 autocast where the device runs it natively
     (:func:`~vunet_gym.models.inference.bf16_supported`; emulated bfloat16 is slow);
     ``transplant`` (the FloorNets): the share of frames given floor transplants (0: none);
@@ -269,9 +273,7 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
         raise ValueError(f"edges='people' applies to {', '.join(FUTURE_FLOORNETS)} with an "
                          f"edge_weight > 0, not to {name!r} with edge_weight {edge_weight}")
     if width is None:
-        width = {"gonet": GONET_WIDTH, "floornet": FLOORNET_WIDTH,
-                 "floornet-future": FLOORNET_WIDTH,
-                 "floornet-future-wide": FLOORNET_WIDE_WIDTH}.get(name, DEFAULT_WIDTH)
+        width = WIDTHS.get(name, DEFAULT_WIDTH)
     torch.manual_seed(seed)
     out_dir = Path(runs) / name
     device = distributed.device()
@@ -361,7 +363,7 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
         # the classifier sees a smaller set: many more (early-stopped) epochs, at the paper's lr
         # (at 1e-3 its sigmoid saturates at p = 1 on these unnormalised features); about
         # batch_size frames a step for GONet-t too
-        config = GONetTrainConfig(**(common | {"epochs": 20 * epochs,
+        config = GONetTrainConfig(**(common | {"epochs": CLASSIFIER_EPOCHS * epochs,
                                                "batch_size": max(1, batch_size // length)}),
                                   gan_epochs=epochs if gan_epochs is None else gan_epochs,
                                   invg_epochs=epochs, classifier_lr=1e-4, patience=10,
