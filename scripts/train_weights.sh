@@ -16,8 +16,9 @@ for needed in "$data/manifest.json" "${data}_x3/manifest.json"; do
   fi
 done
 mkdir -p "$runs"
-common=(--data "$data" --runs "$runs" --lr 1e-3 --width 8 --publish)
-floor=(--data "$data" --runs "$runs" --lr 1e-3 --batch-size 32 --fp32 --publish)
+shipped=(--runs "$runs" --lr 1e-3 --publish)  # every model's: the lr above, into the package
+common=(--data "$data" "${shipped[@]}" --width 8)
+floor=(--data "$data" "${shipped[@]}" --batch-size 32 --fp32)
 export OMP_NUM_THREADS=1
 
 lane_a() {
@@ -32,8 +33,8 @@ lane_a() {
 
 lane_b() {
   set -e
-  OMP_NUM_THREADS=2 vunet-gym train gonet --data "${data}_x3" --runs "$runs" --lr 1e-3 \
-    --width 16 --epochs 8 --gan-epochs 16 --publish
+  OMP_NUM_THREADS=2 vunet-gym train gonet --data "${data}_x3" "${shipped[@]}" --width 16 \
+    --epochs 8 --gan-epochs 16
   for m in ed ed+gan unet unet+gan unet+s; do vunet-gym train "$m" "${common[@]}" --epochs 5; done
   vunet-gym train floornet-future "${floor[@]}" --epochs 8 --max-steps 250
 }
