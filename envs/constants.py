@@ -19,6 +19,8 @@ WHEEL_SEPARATION = 0.230
 """Distance between the driven wheels, m."""
 WHEEL_RADIUS = 0.035
 """Driven wheel radius, m."""
+BODY_BOTTOM, BODY_TOP = 0.015, 0.42
+"""Height band of the robot's body above the floor, m: boxes reaching into it are obstacles."""
 CAMERA_HEIGHT = 0.46
 """Height of the fisheye camera's centre above the floor, m."""
 LENS_FOV_DEG = 190.0

@@ -52,13 +52,6 @@ def free_distances(env, angles: np.ndarray = _ANGLES) -> np.ndarray:
     return first * _STEP
 
 
-def _goal_bearing(env) -> float:
-    world = env.unwrapped
-    d = world.goal - world.pose[:2]
-    b = np.arctan2(d[1], d[0]) - world.pose[2]
-    return float(np.arctan2(np.sin(b), np.cos(b)))
-
-
 def _nearest_drop_bearing(env, within: float = 5.0) -> float | None:
     """Robot-frame bearing (rad) of the nearest point of the nearest drop-off within ``within``
     metres, or None."""

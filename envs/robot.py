@@ -9,15 +9,24 @@ Base frame: origin at the wheel axle centre, x forward, y left, z up.
 
 from __future__ import annotations
 
+from collections.abc import Collection, Iterable
+
 import numpy as np
 import pybullet as p
 
-from vunet_gym.envs.constants import CAMERA_HEIGHT, V_MAX, W_MAX, WHEEL_RADIUS, WHEEL_SEPARATION
+from vunet_gym.envs.constants import (
+    BODY_BOTTOM,
+    BODY_TOP,
+    CAMERA_HEIGHT,
+    V_MAX,
+    W_MAX,
+    WHEEL_RADIUS,
+    WHEEL_SEPARATION,
+)
 from vunet_gym.envs.constants import ROBOT_RADIUS as RADIUS
 
 __all__ = ["CAMERA_HEIGHT", "RADIUS", "V_MAX", "W_MAX", "WHEEL_RADIUS", "WHEEL_SEPARATION",
            "Turtlebot", "wheel_speeds"]
-_BODY_BOTTOM, _BODY_TOP = 0.015, 0.42
 _CASTER_R = 0.012
 _WHEEL_TORQUE = 2.0  # N m per wheel
 
@@ -29,12 +38,22 @@ def wheel_speeds(v: float, omega: float) -> tuple[float, float]:
 
 
 class Turtlebot:
-    """The robot in one pybullet client; ``pose()`` is (x, y, yaw) on the floor plane."""
+    """The robot in one pybullet client, dynamic at the client's time step; ``pose()`` is
+    (x, y, yaw) on the floor plane.
 
-    def __init__(self, client: int, x: float, y: float, yaw: float) -> None:
+    Args:
+        client: the pybullet client (its time step is the physics step).
+        x, y, yaw: start pose (metres, rad).
+        obstacles: body ids whose contact is a collision (the building's solids).
+        substeps: physics steps per control period, :meth:`advance`'s step.
+    """
+
+    def __init__(self, client: int, x: float, y: float, yaw: float,
+                 obstacles: Iterable[int] = (), substeps: int = 80) -> None:
         self.client = client
-        height = _BODY_TOP - _BODY_BOTTOM
-        body_z = (_BODY_BOTTOM + _BODY_TOP) / 2 - WHEEL_RADIUS
+        self.obstacles, self.substeps = frozenset(obstacles), int(substeps)
+        height = BODY_TOP - BODY_BOTTOM
+        body_z = (BODY_BOTTOM + BODY_TOP) / 2 - WHEEL_RADIUS
         caster_z = _CASTER_R - WHEEL_RADIUS
         base = p.createCollisionShapeArray(
             [p.GEOM_CYLINDER, p.GEOM_SPHERE, p.GEOM_SPHERE],
@@ -106,12 +125,26 @@ class Turtlebot:
         yaw = p.getEulerFromQuaternion(orn)[2]
         return np.array([pos[0], pos[1], yaw])
 
+    def rim_speeds(self) -> np.ndarray:
+        """(2,) measured (left, right) wheel rim speeds, m/s (forward positive)."""
+        joints = p.getJointStates(self.body, [0, 1], physicsClientId=self.client)
+        return -np.array([j[1] for j in joints]) * WHEEL_RADIUS
+
     def camera_pose(self) -> tuple[tuple[float, float, float], float]:
         """Camera position (x, y, z) in metres and heading yaw in rad."""
         x, y, yaw = self.pose()
         return (float(x), float(y), CAMERA_HEIGHT), float(yaw)
 
-    def touching(self, bodies: set[int]) -> bool:
+    def advance(self) -> bool:
+        """Step the physics one control period under the commanded twist; True if the robot
+        touched an obstacle after any physics step."""
+        hit = False
+        for _ in range(self.substeps):
+            p.stepSimulation(physicsClientId=self.client)
+            hit = hit or self.touching(self.obstacles)
+        return hit
+
+    def touching(self, bodies: Collection[int]) -> bool:
         """True if the robot is in contact with any body in ``bodies``."""
         contacts = p.getContactPoints(bodyA=self.body, physicsClientId=self.client)
         return any(c[2] in bodies for c in contacts)

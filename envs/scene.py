@@ -140,15 +140,18 @@ def _pit_quads(d: Drop) -> list[tuple]:
 
 @dataclass
 class Scene:
-    """pybullet body ids of a built building."""
+    """pybullet body ids of a built building (floor -1 and no solids when built without
+    collision bodies)."""
 
     floor: int
     solids: list[int]
     visuals: list[int]
 
 
-def build_scene(plan: BuildingPlan, client: int) -> Scene:
-    """Create ``plan``'s visuals and collision bodies in ``client`` (after resetSimulation)."""
+def build_scene(plan: BuildingPlan, client: int, collisions: bool = True) -> Scene:
+    """Create ``plan``'s visuals in ``client`` (after resetSimulation), and with ``collisions``
+    its collision bodies (the dynamic physics needs them; the kinematic one and rendering do
+    not: they are invisible, so the pictures are the same either way)."""
     meshes: dict[int, _Mesh] = {}
 
     def add(mat: int, quad: tuple) -> None:
@@ -173,6 +176,8 @@ def build_scene(plan: BuildingPlan, client: int) -> Scene:
                             physicsClientId=client)
         visuals.append(body)
 
+    if not collisions:
+        return Scene(-1, [], visuals)
     plane = p.createCollisionShape(p.GEOM_PLANE, physicsClientId=client)
     floor = p.createMultiBody(0, plane, -1, physicsClientId=client)
     solids = []

@@ -35,6 +35,13 @@ Safety-Gymnasium convention), ``traversable`` (bool, see :meth:`WorldEnv.travers
 ``config["floor_labels"]`` ``floor`` (S, S) bool: the front lens's drivable-floor label
 (:func:`vunet_gym.envs.traversability.floor_label`, from the same cube-face renders).
 
+## Physics
+``config["physics"]``: ``"kinematic"`` (default) drives the robot as a disc whose wheels ramp
+to the commanded twist, with contacts from a swept-disc test against the building's boxes on
+the physics clock (:mod:`vunet_gym.envs.kinematics`); ``"dynamic"`` steps pybullet's rigid-body
+robot at ``physics_hz`` (240 Hz), the reference the kinematic one is checked against
+(``vunet-gym bench physics``). People, falls and every picture are the same in both.
+
 ## Ground-truth traversability
 ``traversable``: the robot's footprint swept ``traversable_lookahead`` m straight ahead is free
 of obstacles, drop-offs and people; defined in :mod:`vunet_gym.envs.traversability`.
@@ -57,11 +64,13 @@ from vunet_gym.envs.camera import Camera, fisheye_directions
 from vunet_gym.envs.constants import CONTROL_HZ, PHYSICS_HZ
 from vunet_gym.envs.crowd import PERSON_RADIUS, Crowd
 from vunet_gym.envs.humanoid import Humanoid, random_outfit
+from vunet_gym.envs.kinematics import BoxContacts, KinematicTurtlebot
 from vunet_gym.envs.scene import Scene, build_scene
 from vunet_gym.envs.topdown import base_map, draw_state
 from vunet_gym.envs.traversability import LOOKAHEAD, floor_label, free_distance, is_traversable
 
 IMAGE_VIEWS = ("fisheye", "equirect", "dual_fisheye")
+PHYSICS = ("kinematic", "dynamic")
 
 
 def default_config() -> dict[str, Any]:
@@ -74,8 +83,9 @@ def default_config() -> dict[str, Any]:
         "image_size": 128,  # fisheye lens size S in pixels (equirect height is S too)
         "depth": False,  # add obs["depth"], the Kinect-like forward depth image
         "floor_labels": False,  # add info["floor"], the front lens's drivable-floor label
+        "physics": "kinematic",  # kinematic (swept-disc contacts) | dynamic (240 Hz rigid bodies)
         "control_hz": CONTROL_HZ,
-        "physics_hz": PHYSICS_HZ,
+        "physics_hz": PHYSICS_HZ,  # the physics clock: dynamic steps / kinematic contact samples
         "goal_distance": (3.0, 8.0),  # metres, range the goal is drawn from
         "goal_radius": 0.3,
         "start_clearance": 0.45,  # metres from obstacles for the robot's start
@@ -119,6 +129,8 @@ class WorldEnv(gym.Env):
         if cfg["physics_hz"] % cfg["control_hz"]:
             raise ValueError(f"physics_hz {cfg['physics_hz']} must be a multiple of control_hz "
                              f"{cfg['control_hz']}")
+        if cfg["physics"] not in PHYSICS:
+            raise ValueError(f"physics must be one of {PHYSICS}, got {cfg['physics']!r}")
         if cfg["image_view"] not in (*IMAGE_VIEWS, None):
             raise ValueError(f"image_view must be one of {IMAGE_VIEWS} or None, got "
                              f"{cfg['image_view']!r}")
@@ -151,7 +163,7 @@ class WorldEnv(gym.Env):
         self.observation_space = spaces.Dict(obs)
         self.plan: BuildingPlan | None = None
         self.scene: Scene | None = None
-        self.robot: rb.Turtlebot | None = None
+        self.robot: rb.Turtlebot | KinematicTurtlebot | None = None
         self.people: list[Humanoid] = []
         self.crowd: Crowd | None = None
         self._twin: WorldEnv | None = None  # simulate()'s look-ahead world
@@ -173,12 +185,18 @@ class WorldEnv(gym.Env):
         if self.plan is not None and self.plan.seed == seed:
             return
         p.resetSimulation(physicsClientId=self.client)
-        p.setGravity(0, 0, -9.81, physicsClientId=self.client)
-        p.setTimeStep(1.0 / self.config["physics_hz"], physicsClientId=self.client)
+        dynamic = self.config["physics"] == "dynamic"
+        if dynamic:
+            p.setGravity(0, 0, -9.81, physicsClientId=self.client)
+            p.setTimeStep(1.0 / self.config["physics_hz"], physicsClientId=self.client)
         self.plan = generate_building(seed)
-        self.scene = build_scene(self.plan, self.client)
-        self._obstacles = set(self.scene.solids)
-        self.robot = rb.Turtlebot(self.client, 1.0, 1.0, 0.0)
+        self.scene = build_scene(self.plan, self.client, collisions=dynamic)
+        if dynamic:
+            self.robot = rb.Turtlebot(self.client, 1.0, 1.0, 0.0, obstacles=self.scene.solids,
+                                      substeps=self._substeps)
+        else:
+            self.robot = KinematicTurtlebot(BoxContacts(self.plan.boxes), self.dt,
+                                            self._substeps, 1.0, 1.0, 0.0)
         looks = np.random.default_rng(seed)  # people's looks belong to the building
         self.people = [Humanoid(self.client, height=float(looks.uniform(1.55, 1.85)),
                                 rgba=random_outfit(looks)) for _ in range(self.config["n_people"])]
@@ -277,10 +295,7 @@ class WorldEnv(gym.Env):
     def _advance(self, cmd: np.ndarray) -> tuple[bool, bool]:
         """Physics and crowd for one control period under twist ``cmd``; (collision, fall)."""
         self.robot.set_twist(float(cmd[0]), float(cmd[1]))
-        hit = False
-        for _ in range(self._substeps):
-            p.stepSimulation(physicsClientId=self.client)
-            hit = hit or self.robot.touching(self._obstacles)
+        hit = self.robot.advance()
         before = self._pose
         self._pose = self.robot.pose()
         self._twist = self._odometry(before, self._pose)
