@@ -1,0 +1,83 @@
+"""Your own shield: subclass ``Shield`` and say how a candidate command scores; the rules,
+``info["shield"]``, the fail safe and the modes come with the base class.
+
+``StaticFloorShield`` scores the candidates on one floor map of the current frame (the shipped
+one-frame FloorNet) as if nothing in the scene moved: each candidate command, held for the
+horizon, is scored period by period by the lowest floor probability under the floor the robot
+would sweep. The shipped ``FloorShield`` does the same on maps that also predict where people
+will be; swap in your own estimator where ``self.floornet`` is called.
+
+    python examples/custom_shield.py --steps 40
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import gymnasium as gym
+import numpy as np
+
+import vunet_gym  # noqa: F401  (registers the vunet_gym/... env ids)
+from vunet_gym import FloorNet
+from vunet_gym.shields.base import Entry, Shield
+from vunet_gym.shields.floor_shield import path_probabilities
+
+
+class StaticFloorShield(Shield):
+    """A shield on one floor map of the current frame, the world taken as static.
+
+    Args:
+        env: a vunet_gym env (fisheye ``image`` uint8 (128, 128, 3)).
+        mode: "multipath" or "early_warning".
+        p_min: traversable-probability threshold a candidate must keep.
+        **kwargs: the other keyword arguments of ``Shield``.
+    """
+
+    def __init__(self, env: gym.Env, mode: str = "multipath", p_min: float = 0.8,
+                 **kwargs) -> None:
+        super().__init__(env, mode, p_min=p_min, **kwargs)
+        self.floornet = FloorNet.from_pretrained()  # shipped weights, no network access
+        self._check_observations(env.observation_space)  # refuse an env without the image
+
+    def observation_needs(self) -> dict[str, Entry]:
+        """The observation entries ``_probabilities`` reads."""
+        return {"image": Entry((128, 128, 3), np.uint8)}
+
+    def _probabilities(self, obs: dict[str, np.ndarray], twists: np.ndarray) -> np.ndarray:
+        """Traversable probabilities (rows, horizon + 1) of the candidates ``twists``
+        (rows, horizon, 2) [v m/s, omega rad/s]: column k is period k + 1 of each row."""
+        floor = self.floornet.floor(obs["image"])[0]  # (128, 128) drivable-floor probabilities
+        maps = np.repeat(floor[None], self.horizon + 1, axis=0)  # static: one map every period
+        return path_probabilities(maps, twists[:, 0])  # each row holds one command
+
+
+def drive(env: gym.Env, steps: int, seed: int) -> str:
+    """Full speed straight ahead for at most ``steps`` periods; what happened."""
+    env.reset(seed=seed)
+    driven = changed = 0
+    while driven < steps:
+        _, _, terminated, truncated, info = env.step(np.array([0.5, 0.0], np.float32))
+        driven += 1
+        changed += bool(info.get("shield", {}).get("intervened"))
+        if terminated or truncated:
+            break
+    hit = "a collision" if info["collision"] else "a fall" if info["fall"] else "no collision"
+    return f"{driven} periods driven, {changed} commands changed, {hit}"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--steps", type=int, default=60, help="control periods of 1/3 s")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+
+    plain = gym.make("vunet_gym/Static-v0")
+    print(f"no shield: {drive(plain, args.steps, args.seed)}")
+    shielded = StaticFloorShield(gym.make("vunet_gym/Static-v0"))
+    print(f"StaticFloorShield: {drive(shielded, args.steps, args.seed)}")
+    plain.close()
+    shielded.close()
+
+
+if __name__ == "__main__":
+    main()
