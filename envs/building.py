@@ -91,6 +91,8 @@ class BuildingPlan:
     pit_material: int
     grid: np.ndarray = field(repr=False)
     clearance: np.ndarray = field(repr=False)
+    _free: dict[float, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict, repr=False,
+                                                              compare=False)
 
     def cells(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Grid (row, col) indices of world points (N, 2), clipped to the grid."""
@@ -124,7 +126,9 @@ class BuildingPlan:
 
     def sample_free(self, rng: np.random.Generator, clearance: float) -> np.ndarray:
         """A uniformly drawn point (2,) at least ``clearance`` m from obstacles and drop-offs."""
-        rows, cols = np.nonzero(self.clearance >= clearance)
+        if clearance not in self._free:  # the free cells of each clearance, found once
+            self._free[clearance] = np.nonzero(self.clearance >= clearance)
+        rows, cols = self._free[clearance]
         if rows.size == 0:
             raise ValueError(f"building {self.seed} has no free cell with clearance {clearance} m")
         i = int(rng.integers(rows.size))

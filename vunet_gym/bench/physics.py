@@ -143,3 +143,20 @@ def physics_agreement(buildings: int = 30, steps: int = 100, first_building: int
         agree.events_dynamic += dynamic != "none"
         agree.episodes_same_event += _drive(world, building, style, steps, seed) == dynamic
     return agree.summary()
+
+
+def format_agreement(r: dict[str, float]) -> str:
+    """The result of :func:`physics_agreement` for a person."""
+    return (f"kinematic vs dynamic physics on {r['episodes']} episodes, {r['periods']} periods:\n"
+            f"  periods with the same collision and fall  {r['period_agreement']:.2%} "
+            f"(target >= 99 %)\n"
+            f"  collision periods  {r['collision_periods']}: both {r['collisions_both']}, "
+            f"dynamic only {r['collisions_dynamic_only']}, kinematic only "
+            f"{r['collisions_kinematic_only']}\n"
+            f"  fall periods  both {r['falls_both']}, differ {r['falls_differ']}\n"
+            f"  pose after a period  mean {1000 * r['pose_error_mean_m']:.1f} mm, "
+            f"p99 {1000 * r['pose_error_p99_m']:.1f} mm, max {1000 * r['pose_error_max_m']:.1f} "
+            f"mm; heading p99 {r['yaw_error_p99_deg']:.2f} deg\n"
+            f"  closed-loop episodes ending alike (collision / fall / neither)  "
+            f"{r['episode_agreement']:.1%} ({r['episodes_with_event']} dynamic episodes ended "
+            f"in a collision or fall)")

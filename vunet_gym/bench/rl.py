@@ -38,21 +38,23 @@ def bench_rl(envs: int = 8, steps: int = 30, shield: str = "floor", seed: int = 
     """Time ``steps`` vector steps of train-rl's env (``RLConfig`` defaults, DummyVecEnv of
     ``envs`` sub-envs, seeded random commands v in [0, 0.5] m/s, omega in [-1, 1] rad/s)
     unshielded, with one ``shield`` per sub-env and with one batched ``VecShield``, all on the
-    same sub-envs (which render the camera the shield needs), and unshielded on envs without the
-    camera, as an unshielded train-rl run has them (``camera_free``); ``kwargs`` go to the
-    shield (e.g. ``floornet``; a batched floor shield's net is shared with the per-env shields).
-    Returns ``envs``, ``steps``, ``shield``, ``unshielded_steps_per_s``,
-    ``shielded_steps_per_s``, ``batched_steps_per_s``, ``camera_free_steps_per_s``,
-    ``batched_vs_unshielded``, ``batched_vs_camera_free``, ``batched_vs_shielded``, ``cpu``,
-    ``isa``, ``threads``."""
+    same sub-envs (which render the camera the shield needs), unshielded on envs without the
+    camera, as an unshielded train-rl run has them (``camera_free``), and unshielded on the same
+    envs with the 240 Hz dynamic physics (``dynamic``, the reference of the default kinematic
+    one); ``kwargs`` go to the shield (e.g. ``floornet``; a batched floor shield's net is shared
+    with the per-env shields). Returns ``envs``, ``steps``, ``shield``, ``<name>_steps_per_s``
+    for each name above, ``batched_vs_unshielded``, ``batched_vs_camera_free``,
+    ``batched_vs_shielded``, ``physics_speedup`` (unshielded over dynamic), ``cpu``, ``isa``,
+    ``threads``."""
     if envs < 1 or steps < 2:
         raise ValueError(f"need envs >= 1 and steps >= 2, got envs={envs}, steps={steps}")
     cfg = RLConfig(shield=shield, seed=seed)
-    raw, bare = [], []
+    raw, bare, dynamic = [], [], []
     try:
         for _ in range(envs):
             raw.append(make_task_env(cfg))
             bare.append(make_task_env(RLConfig(shield="none", seed=seed)))
+            dynamic.append(make_task_env(RLConfig(shield=shield, seed=seed, physics="dynamic")))
         plain = vectorize(raw)
         args = {**shield_kwargs(cfg), **kwargs}
         batched = VecShield(plain, shield, **args)
@@ -64,15 +66,16 @@ def bench_rl(envs: int = 8, steps: int = 30, shield: str = "floor", seed: int = 
                             rng.uniform(-1.0, 1.0, (steps, envs))], axis=-1).astype(np.float32)
         rates = {name: steps_per_s(venv, actions, seed) for name, venv in
                  (("unshielded", plain), ("shielded", per_env), ("batched", batched),
-                  ("camera_free", vectorize(bare)))}
+                  ("camera_free", vectorize(bare)), ("dynamic", vectorize(dynamic)))}
     finally:
-        for env in raw + bare:
+        for env in raw + bare + dynamic:
             env.close()
     return {"envs": envs, "steps": steps, "shield": shield,
             **{f"{name}_steps_per_s": rate for name, rate in rates.items()},
             "batched_vs_unshielded": rates["batched"] / rates["unshielded"],
             "batched_vs_camera_free": rates["batched"] / rates["camera_free"],
             "batched_vs_shielded": rates["batched"] / rates["shielded"],
+            "physics_speedup": rates["unshielded"] / rates["dynamic"],
             "cpu": cpu_model(), "isa": cpu_isa(), "threads": torch.get_num_threads()}
 
 
@@ -81,7 +84,9 @@ def format_bench_rl(r: dict[str, Any]) -> str:
     return (f"{r['envs']} sub-envs, {r['steps']} steps, shield {r['shield']}, {r['cpu']} "
             f"({r['isa']}), {r['threads']} torch thread(s):\n"
             f"  unshielded      {r['unshielded_steps_per_s']:.1f} env-steps/s "
-            f"({r['camera_free_steps_per_s']:.1f} without the camera)\n"
+            f"({r['camera_free_steps_per_s']:.1f} without the camera; "
+            f"{r['dynamic_steps_per_s']:.1f} with the dynamic physics, "
+            f"x{r['physics_speedup']:.2f})\n"
             f"  shield per env  {r['shielded_steps_per_s']:.1f} env-steps/s\n"
             f"  batched shield  {r['batched_steps_per_s']:.1f} env-steps/s "
             f"({r['batched_vs_unshielded']:.2f} of unshielded, "

@@ -48,7 +48,7 @@ def _generate(args: argparse.Namespace) -> None:
 
     episodes = args.episodes or DEFAULT_EPISODES[args.kind]
     cfg = GenConfig(args.kind, args.out, episodes, args.steps, args.seed, args.buildings,
-                    args.depth)
+                    args.depth, args.physics)
     workers = args.workers or (2 if args.backend == "local" else None)
     s = generate(cfg, workers=workers, splits=tuple(args.splits.split(",")),
                  overwrite=args.overwrite, backend=args.backend, address=args.ray_address)
@@ -122,9 +122,13 @@ def _bench(args: argparse.Namespace) -> None:
         if args.json:
             print(json.dumps(result))
             return
+        print(f"{result['cpu']} ({result['isa']})")
         if args.backend == "local":
-            print(f"gs2 generation: {result['frames_per_s_1']:.1f} frames/s with 1 worker, "
-                  f"{result['frames_per_s_2']:.1f} frames/s with 2 workers (target >= 60)")
+            for n in (1, 2):
+                print(f"gs2 generation, {n} worker(s): {result[f'frames_per_s_{n}']:.1f} "
+                      f"frames/s, dynamic reference {result[f'dynamic_frames_per_s_{n}']:.1f} "
+                      f"(x{result[f'physics_speedup_{n}']:.2f})")
+            print("target: >= 60 frames/s with 2 workers")
             return
         for name in ("local", "ray"):
             print(f"gs2 generation, {name}: {result[f'frames_per_s_{name}_1']:.1f} frames/s "
@@ -133,18 +137,16 @@ def _bench(args: argparse.Namespace) -> None:
         print(f"ray / local with 2 workers: {result['ray_vs_local_2']:.0%} (target >= 90 %); "
               f"same bytes: {result['identical']}; Ray start-up "
               f"{result['ray_startup_s_2']:.1f} s (not counted)")
+    if args.what == "physics":
+        from vunet_gym.bench.physics import format_agreement, physics_agreement
+
+        result = physics_agreement(buildings=args.buildings)
+        print(json.dumps(result) if args.json else format_agreement(result))
     if args.what == "world":
-        from vunet_gym.bench.world import bench_world
+        from vunet_gym.bench.world import bench_world, format_bench_world
 
         result = bench_world(frames=args.frames, people=args.people)
-        if args.json:
-            print(json.dumps(result))
-            return
-        print(f"fisheye frame       {result['fisheye_ms']:.1f} ms median (target <= 20)")
-        print(f"naive fisheye frame {result['naive_fisheye_ms']:.1f} ms median "
-              f"(speed-up x{result['speedup']:.1f}, target >= 3)")
-        print(f"env.step rate       {result['steps_per_s']:.1f} steps/s with "
-              f"{result['people']} people (target >= 25)")
+        print(json.dumps(result) if args.json else format_bench_world(result))
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -202,6 +204,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="episodes at once: local processes (default: 2), or Ray tasks in "
                      "flight (default: every CPU of the Ray cluster)")
     add_backend_arguments(gen)
+    gen.add_argument("--physics", choices=["kinematic", "dynamic"], default="kinematic",
+                     help="the world's physics: kinematic (default; swept-disc contacts) or "
+                     "dynamic (the 240 Hz rigid-body reference)")
     gen.add_argument("--depth", action="store_true", help="also store the Kinect-like depth "
                      "(reruns episodes stored without it; their images come out identical)")
     gen.add_argument("--splits", default="train,val,test",
@@ -308,12 +313,13 @@ def build_parser() -> argparse.ArgumentParser:
     stats.set_defaults(func=_data_stats)
 
     bench = sub.add_parser("bench", help="benchmarks that print their figures")
-    bench.add_argument("what", choices=["world", "data", "shield", "rl"],
+    bench.add_argument("what", choices=["world", "data", "shield", "rl", "physics"],
                        help="rl: train-rl's env-steps/s over --envs sub-envs unshielded (with and "
                        "without the camera), with a floor shield per sub-env and with one "
                        "batched vector shield; "
                        "world: camera frame time and step rate; data: generation rate; "
-                       "shield: one shield decision's latency")
+                       "shield: one shield decision's latency; physics: the kinematic physics' "
+                       "collisions, falls and poses against the 240 Hz dynamic reference")
     bench.add_argument("--episodes", type=int, default=4,
                        help="data: gs2 episodes per worker count (default: 4)")
     bench.add_argument("--frames", type=int, default=60, help="frames to time (default: 60)")
@@ -327,6 +333,8 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--backend", choices=["local", "ray"], default="local",
                        help="data: ray also times a local Ray with 1 and 2 CPUs beside the "
                        "local pool on the same job and checks the bytes match (default: local)")
+    bench.add_argument("--buildings", type=int, default=30,
+                       help="physics: buildings driven by each driver (default: 30)")
     bench.add_argument("--json", action="store_true", help="print one JSON object")
     bench.set_defaults(func=_bench)
 

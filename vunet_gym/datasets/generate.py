@@ -74,12 +74,13 @@ class GenConfig:
     seed: int = 0
     buildings: int = 40
     depth: bool = False
+    physics: str = "kinematic"  # the world's physics (WorldEnv config "physics")
 
-    def run_settings(self) -> dict[str, int]:
-        """What an episode file records of its run and a resumed run must match: ``steps`` and
-        ``buildings`` (the pool, which picks episode i's building). Kind, seed and index are
-        in the file's path."""
-        return {"steps": self.steps, "buildings": self.buildings}
+    def run_settings(self) -> dict[str, int | str]:
+        """What an episode file records of its run and a resumed run must match: ``steps``,
+        ``buildings`` (the pool, which picks episode i's building) and ``physics``. Kind, seed
+        and index are in the file's path."""
+        return {"steps": self.steps, "buildings": self.buildings, "physics": self.physics}
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
@@ -105,7 +106,7 @@ def _make_env(cfg: GenConfig):
     from vunet_gym.envs.world_env import CrossingEnv, PedestriansEnv, StaticEnv
 
     cls = {"Static": StaticEnv, "Pedestrians": PedestriansEnv, "Crossing": CrossingEnv}
-    env = cls[_ENV[cfg.kind]](depth=cfg.depth, floor_labels=True)
+    env = cls[_ENV[cfg.kind]](depth=cfg.depth, floor_labels=True, physics=cfg.physics)
     if cfg.kind in _SHIELDED:
         from vunet_gym.shields import make_shield
 
@@ -113,6 +114,7 @@ def _make_env(cfg: GenConfig):
     return env
 
 
+_UNRECORDED = {"physics": "dynamic"}  # what files that do not record a setting were made with
 _worker_env: dict = {}
 
 
@@ -259,6 +261,7 @@ def read_episode_attrs(path: str) -> dict:
                 if f[key].shape[0] != n:
                     raise OSError(f"dataset {key!r} has {f[key].shape[0]} frames, images {n}")
             made = {k: int(f.attrs[k]) if k in f.attrs else None for k in ("steps", "buildings")}
+            made["physics"] = str(f.attrs.get("physics", _UNRECORDED["physics"]))
             return {"building": int(f.attrs["building"]), "split": str(f.attrs["split"]),
                     "kind": str(f.attrs["kind"]), "frames": int(n), "depth": "depth" in f,
                     "collision": bool(f["collision"][:].any()), "fall": bool(f["fall"][:].any()),

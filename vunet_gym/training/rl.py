@@ -189,6 +189,7 @@ class RLConfig:
     lagrangian: bool = False  # PPO-Lag (module docstring)
     cost_limit: float = 0.0  # PPO-Lag: target mean cost (collisions + falls) per episode
     lambda_lr: float = 0.05  # PPO-Lag: the multiplier's step per unit of excess cost
+    physics: str = "kinematic"  # the world's physics (WorldEnv config "physics")
 
 
 def method_name(cfg: RLConfig) -> str:
@@ -214,7 +215,7 @@ def make_task_env(cfg: RLConfig, split: str = "train") -> gym.Env:
     buildings = list(cfg.buildings) if cfg.buildings else split_buildings(split)
     image_view = None if cfg.shield in CAMERA_FREE else "fisheye"
     return gym.make(SCENARIOS[cfg.scenario], buildings=buildings, depth=True,
-                    image_view=image_view,
+                    image_view=image_view, physics=cfg.physics,
                     goal_distance=tuple(cfg.goal_distance),
                     max_episode_steps=cfg.max_episode_steps)
 
