@@ -92,34 +92,45 @@ def _cross(ax, ay, bx, by):
     return ax * by - ay * bx
 
 
+def _point_seg_dist(px, py, ax, ay, dx, dy, inv_dd):
+    """Element-wise distance from points (px, py) to segments a + t d, t in [0, 1] (any
+    broadcastable shapes; ``inv_dd`` = 1 / |d|^2, 0 for a point segment)."""
+    apx, apy = px - ax, py - ay
+    t = np.minimum(np.maximum((apx * dx + apy * dy) * inv_dd, 0.0), 1.0)
+    ex, ey = apx - t * dx, apy - t * dy
+    return np.sqrt(ex * ex + ey * ey)
+
+
+def _inv_sq(dx, dy):
+    dd = dx * dx + dy * dy
+    return np.where(dd > 1e-18, 1.0 / np.maximum(dd, 1e-18), 0.0)
+
+
+def _pair_dist(p0: np.ndarray, p1: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Element-wise minimum distance between segments [p0, p1] and [a, b] (broadcastable
+    (..., 2) arrays): 0 where they properly intersect."""
+    rx, ry = p1[..., 0] - p0[..., 0], p1[..., 1] - p0[..., 1]
+    sx, sy = b[..., 0] - a[..., 0], b[..., 1] - a[..., 1]
+    # proper intersection: the endpoints of each lie on opposite sides of the other
+    c1 = _cross(rx, ry, a[..., 0] - p0[..., 0], a[..., 1] - p0[..., 1])
+    c2 = _cross(rx, ry, b[..., 0] - p0[..., 0], b[..., 1] - p0[..., 1])
+    c3 = _cross(sx, sy, p0[..., 0] - a[..., 0], p0[..., 1] - a[..., 1])
+    c4 = _cross(sx, sy, p1[..., 0] - a[..., 0], p1[..., 1] - a[..., 1])
+    hit = (c1 * c2 < 0) & (c3 * c4 < 0)
+    inv_ss, inv_rr = _inv_sq(sx, sy), _inv_sq(rx, ry)
+    dist = np.minimum(
+        np.minimum(_point_seg_dist(p0[..., 0], p0[..., 1], a[..., 0], a[..., 1], sx, sy, inv_ss),
+                   _point_seg_dist(p1[..., 0], p1[..., 1], a[..., 0], a[..., 1], sx, sy, inv_ss)),
+        np.minimum(_point_seg_dist(a[..., 0], a[..., 1], p0[..., 0], p0[..., 1], rx, ry, inv_rr),
+                   _point_seg_dist(b[..., 0], b[..., 1], p0[..., 0], p0[..., 1], rx, ry, inv_rr)))
+    return np.where(hit, 0.0, dist)
+
+
 def _seg_seg_dist(p0: np.ndarray, p1: np.ndarray, segs: np.ndarray) -> np.ndarray:
     """Minimum distance between each path [p0_k, p1_k] (K, 2) and each segment (N, 2, 2): (K, N)."""
-    k, n = len(p0), len(segs)
-    if n == 0:
-        return np.full((k, 0), np.inf)
-    a, b = segs[:, 0], segs[:, 1]
-    # proper intersection: the endpoints of each lie on opposite sides of the other
-    r = p1 - p0  # (K, 2)
-    s = b - a  # (N, 2)
-    pa = a[None] - p0[:, None]  # (K, N, 2)
-    pb = b[None] - p0[:, None]
-    c1 = _cross(r[:, None, 0], r[:, None, 1], pa[..., 0], pa[..., 1])
-    c2 = _cross(r[:, None, 0], r[:, None, 1], pb[..., 0], pb[..., 1])
-    q0 = p0[:, None] - a[None]
-    q1 = p1[:, None] - a[None]
-    c3 = _cross(s[None, :, 0], s[None, :, 1], q0[..., 0], q0[..., 1])
-    c4 = _cross(s[None, :, 0], s[None, :, 1], q1[..., 0], q1[..., 1])
-    hit = (c1 * c2 < 0) & (c3 * c4 < 0)
-    dd = np.einsum("ij,ij->i", s, s)
-    inv_dd = np.where(dd > 1e-18, 1.0 / np.maximum(dd, 1e-18), 0.0)
-    d0 = _point_seg(p0, a, s, inv_dd)[2]
-    d1 = _point_seg(p1, a, s, inv_dd)[2]
-    rr = np.einsum("ij,ij->i", r, r)
-    inv_rr = np.where(rr > 1e-18, 1.0 / np.maximum(rr, 1e-18), 0.0)
-    da = _point_seg(a, p0, r, inv_rr)[2].T  # (K, N)
-    db = _point_seg(b, p0, r, inv_rr)[2].T
-    dist = np.minimum(np.minimum(d0, d1), np.minimum(da, db))
-    return np.where(hit, 0.0, dist)
+    if len(segs) == 0:
+        return np.full((len(p0), 0), np.inf)
+    return _pair_dist(p0[:, None], p1[:, None], segs[None, :, 0], segs[None, :, 1])
 
 
 class Crowd:
@@ -434,13 +445,14 @@ class Crowd:
         p0 = np.broadcast_to(np.asarray(p0, dtype=np.float64), p1.shape)
         if len(self._segs) == 0 or len(p1) == 0:
             return np.ones(len(p1), dtype=bool)
-        # only segments whose bounding box comes within `clearance` of some path's box
-        lo = np.minimum(p0, p1).min(axis=0) - clearance
-        hi = np.maximum(p0, p1).max(axis=0) + clearance
-        near = np.all((self._seg_hi >= lo) & (self._seg_lo <= hi), axis=1)
-        if not near.any():
-            return np.ones(len(p1), dtype=bool)
-        return _seg_seg_dist(p0, p1, self._segs[near]).min(axis=1) >= clearance
+        # only the (path, segment) pairs whose bounding boxes come within `clearance`
+        lo = np.minimum(p0, p1) - clearance
+        hi = np.maximum(p0, p1) + clearance
+        k, n = np.nonzero(np.all((self._seg_hi[None] >= lo[:, None])
+                                 & (self._seg_lo[None] <= hi[:, None]), axis=2))
+        nearest = np.full(len(p1), np.inf)
+        np.minimum.at(nearest, k, _pair_dist(p0[k], p1[k], self._segs[n, 0], self._segs[n, 1]))
+        return nearest >= clearance
 
     def _apart(self, pts: np.ndarray, i: int) -> np.ndarray:
         """(K,) bool: points keep people apart from agents < i and off the robot."""
