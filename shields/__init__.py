@@ -1,16 +1,17 @@
 """Safety shields that wrap a Gymnasium environment.
 
-- :class:`FloorShield`: one FloorNet pass maps the floor now and 4 periods ahead; each candidate
-  path is scored on its own footprints by geometry ("floor");
+- :class:`FloorShield` ("floor", the default): one FloorNet pass maps the floor now and 4
+  periods ahead; each candidate path is scored on its own footprints by geometry;
 - :class:`VUNetShield`: VUNet-predicted views scored by FloorNet's floor maps over each path's
-  footprint ("vunet", the default), by GONet ("vunet-gonet", the paper's system) or by GONet-t
-  ("vunet-t");
-- :class:`DepthShield`: the Kinect-style depth threshold (the paper's baseline);
-- :class:`OracleShield`: privileged ground-truth look-ahead (an upper bound).
+  footprint ("vunet") or by GONet ("vunet-gonet", the paper's system);
+- :class:`DepthShield` ("depth"): the Kinect-style depth threshold (the paper's baseline);
+- :class:`OracleShield` ("oracle"): privileged ground-truth look-ahead (an upper bound);
+- :class:`VecShield` / :class:`VectorShield`: one shield over every sub-env of a
+  Stable-Baselines3 ``VecEnv`` / a Gymnasium ``VectorEnv``, FloorNet batched over them.
 
-All share :class:`Shield` (modes "early_warning" and "multipath", fail safe, ``info["shield"]``).
-Names load on first use, so ``vunet_gym.shields.decision`` (plain NumPy) imports without
-pybullet or torch.
+All share :class:`Shield` (modes "early_warning" and "multipath", fail safe, ``info["shield"]``);
+``make_shield(name, env)`` builds one by name (``SHIELDS``). Names load on first use, so
+``vunet_gym.shields.decision`` (plain NumPy) imports without pybullet or torch.
 """
 
 from importlib import import_module
@@ -24,8 +25,9 @@ _EXPORTS = {
     "FutureFloorEstimator": "floor_shield",
     "FuturePredictor": "vunet_shield", "TraversabilityEstimator": "vunet_shield",
     "VUNetShield": "vunet_shield", "vunet_gonet_shield": "vunet_shield",
-    "vunet_t_shield": "vunet_shield", "FloorEstimator": "floor_scores",
+    "FloorEstimator": "floor_scores",
     "SHIELDS": "registry", "make_shield": "registry", "make_shielded_env": "registry",
+    "VecShield": "vector", "VectorShield": "vector",
 }
 
 __all__ = sorted(_EXPORTS)

@@ -21,33 +21,38 @@ early-warning row) whenever that row's p(t) >= ``p_creep``, for as long as it st
 release or a creep does not end the hold; a step that passes on its own does): the predicted
 frames can be wrong for good on an unchanged view (blurred, or a person who never walks in),
 the real frame can not, so a shield never holds a robot still forever on a frame whose next
-step it finds clear. (Early warning on the test buildings held a careful driver 10.7 s beside a
-person its future maps kept walking into the path, docs/experiments.md, session 18; on the
-validation buildings the floor maps held careful drivers 30-45 s at doorways whose floor seam or
-door jamb they read as blocked within the riskiest future's first 0.27 m, but not within a
-creep's 0.15 m, session 27.)
+step it finds clear. Without the rule, early warning holds a careful driver for many seconds
+beside a person its future maps keep walking into the path, or at a doorway whose floor seam or
+door jamb the maps read as blocked within the riskiest future's first 0.27 m but not within a
+creep's 0.15 m.
 The creep's own threshold ``p_creep`` may be lower than ``p_min``: a creep drives 1/4 of the
-proposal's speed for one period and is judged again the next (the floor shield's 0.5 freed the
-validation doorways whose seams its maps read 0.57-0.62, session 28).
+proposal's speed for one period and is judged again the next (the floor shield's 0.5 frees the
+validation doorways whose seams its maps read 0.57-0.62, under its p_min of 0.8).
 
 Fail safe, for genuine prediction failures only: if scoring raises one of ``PREDICTION_ERRORS``
-(what a numerical runtime raises: torch's RuntimeError, FloatingPointError, MemoryError; a
-shield's own ``PredictionError`` for unusable model outputs) or returns NaN, inf, the wrong shape
-or values outside [0, 1], the shield stops (see ``decision.stop_action``) and reports the reason
-in ``info["shield"]["failure"]``. Anything else is a configuration or programming error and
-propagates (also NotImplementedError and RecursionError, RuntimeErrors that are bugs): a silent
-permanent stop would hide it. Configuration is checked up front: the observation entries a shield
-reads (``Shield.observation_needs``) against the observation space at construction and against
-the observation at every reset, with a ValueError that names the entry and what to change.
-Reversing faster than ``max_reverse`` is stopped too: the camera cannot see behind.
+(a shield's own ``PredictionError`` for unusable model outputs, NumPy's FloatingPointError under
+``np.errstate``, MemoryError) or returns NaN, inf, the wrong shape or values outside [0, 1], the
+shield stops (see ``decision.stop_action``) and reports the reason in
+``info["shield"]["failure"]``. Anything else propagates, RuntimeError included: torch raises it
+for shape, dtype and device bugs, which a silent permanent stop would hide (torch's own CPU
+allocation failures are RuntimeErrors too, indistinguishable from those bugs by type, and
+propagate as well). Configuration is checked up front: the env's control period (``dt``, where
+the env has one) against ``CONTROL_PERIOD``, since the nets, the horizon and every window count
+periods of 1/3 s; the observation entries a shield reads (``Shield.observation_needs``) against
+the observation space at construction and against the observation at every reset, with a
+ValueError that names the entry and what to change; and a learned shield's predictor once on a
+blank observation at construction (``Shield._check_predictor``), so that a net that does not fit
+the frames raises a ValueError there. Reversing faster than ``max_reverse`` is stopped too: the
+camera cannot see behind.
 
 ``info["shield"]`` (deterministic, no wall-clock times): ``mode``; ``proposed`` and ``executed``
 (2,) float32 [v m/s, omega rad/s]; ``source`` ("proposed", "release", a slowed row, "creep", a
 path name, or "stop"); ``intervened`` (executed != proposed), ``alarm``, ``stop`` (bool);
 ``failure`` ("" when none); ``rows`` (names of the scored candidates), ``twists`` (rows, 2) their
-commands and ``probabilities`` (rows, horizon + 1) float32, NaN after a failure and where a lazy
-shield did not need the score (see "Lazy decisions"). ``info["cost"]`` is 1.0 on a collision or
-fall (Safety-Gymnasium).
+commands, ``probabilities`` (rows, horizon + 1) float32, always finite, and ``scored`` (rows,
+horizon + 1) bool, True where ``probabilities`` holds a score: False (and the probability 0.0)
+where a lazy shield did not need it (see "Lazy decisions") and everywhere after a failure.
+``info["cost"]`` is 1.0 on a collision or fall (Safety-Gymnasium).
 
 Lazy decisions (``lazy_paths``): a multi-path shield scores the rows in the order the rules read
 them and stops as soon as the decision is known: the proposal; if it is unsafe, its slowed
@@ -56,8 +61,8 @@ proposal that drives forward, ``decision.CREEP``). Early warning scores the risk
 the creep row only when the hold rule reads it. A row whose real-frame score p(t) alone
 (``_current_probabilities``, where a shield has it cheaply) is below ``p_min`` is unsafe in
 every window and is not rolled out, and a reversing proposal, stopped whatever the scores, is
-not scored at all. The decision is the eager one: every rule reads unscored (NaN) entries as
-unsafe, exactly where the eager scores are unsafe or not read (the creep rule reads only p(t)).
+not scored at all. The decision is the eager one: every rule reads unscored entries as unsafe,
+exactly where the eager scores are unsafe or not read (the creep rule reads only p(t)).
 
 Observations, action space and the env's random stream pass through untouched; a shield's own
 randomness (if any) comes from ``self.rng``, seeded from ``seed`` and the reset seed.
@@ -71,7 +76,7 @@ from typing import Any, NamedTuple
 import gymnasium as gym
 import numpy as np
 
-from vunet_gym.envs.constants import W_MAX
+from vunet_gym.envs.constants import CONTROL_HZ, CONTROL_PERIOD, W_MAX
 from vunet_gym.envs.world_env import check_action
 from vunet_gym.shields import decision as dc
 
@@ -79,6 +84,7 @@ MODES = ("early_warning", "multipath")
 SLOW_FACTORS = (0.5, 0.25)  # multi-path: the proposal at 1/2 and 1/4 speed are candidates too
 HOLD_STEPS = 6  # multi-path: stops in a row (2 s) before the slowest slowed proposal may creep
 HORIZON = 4  # predicted control periods per path, the paper's
+MAX_REVERSE = 0.05  # m/s: the fastest reversing a shield passes (the camera looks ahead only)
 STOP_STEPS = {"early_warning": 2, "multipath": 1}
 """Default stop windows. Early warning: the paper's p(t) .. p(t + 2). Multi-path: p(t), p(t + 1),
 as a view is traversable when ~0.6 m ahead of it is free, the window then covers ~0.77 m at
@@ -94,15 +100,13 @@ horizon, p(t) .. p(t + horizon); otherwise the shield stops. On the validation b
 them drove the robot into the next obstacle."""
 
 
-class PredictionError(RuntimeError):
+class PredictionError(Exception):
     """A predictor's output is unusable (e.g. of the wrong shape): the shield stops."""
 
 
-PREDICTION_ERRORS = (RuntimeError, FloatingPointError, MemoryError)
-"""Errors of a failed prediction, which the fail safe turns into a stop (torch raises
-RuntimeError, NumPy FloatingPointError under ``np.errstate``); all others propagate."""
-BUGS = (NotImplementedError, RecursionError)
-"""RuntimeErrors that are programming errors: they propagate."""
+PREDICTION_ERRORS = (PredictionError, FloatingPointError, MemoryError)
+"""Errors of a failed prediction, which the fail safe turns into a stop (module docstring); all
+others propagate."""
 
 
 class Entry(NamedTuple):
@@ -149,6 +153,23 @@ def check_observations(value: gym.spaces.Space | dict, needs: dict[str, Entry], 
                    if shape is not None and dtype is not None else f"a {type(item).__name__}")
             raise ValueError(f"{who} needs the observation {key!r} {entry.describe()}; the env's "
                              f"{source} gives one {got}. {hint}")
+
+
+def check_control_period(env: gym.Env, who: str) -> None:
+    """ValueError unless ``env``'s control period (``env.unwrapped.dt``, seconds, where it has
+    one) is ``CONTROL_PERIOD``: ``who``'s nets, horizon and windows count periods of 1/3 s."""
+    dt = getattr(env.unwrapped, "dt", None)
+    if dt is not None and abs(float(dt) - CONTROL_PERIOD) > 1e-9:
+        raise ValueError(f"{who} needs an env with a control period of 1/3 s (its nets, horizon "
+                         f"and windows count periods of 1/3 s); this env's is {float(dt):.4g} s: "
+                         f"make it with control_hz={CONTROL_HZ}")
+
+
+def blank_observation(needs: dict[str, Entry]) -> dict[str, np.ndarray]:
+    """Zeros of every entry of ``needs`` (a free axis of length 1, float as float32)."""
+    return {key: np.zeros(tuple(1 if n is None else n for n in entry.shape),
+                          np.float32 if entry.dtype is np.floating else entry.dtype)
+            for key, entry in needs.items()}
 
 
 def windows(mode: str, horizon: int = HORIZON, stop_steps: int | None = None,
@@ -209,8 +230,9 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def __init__(self, env: gym.Env, mode: str = "multipath", p_min: float = 0.5,
                  horizon: int = HORIZON, v_max: float = 0.5, w0: float = 0.5, paths: int = 5,
                  stop_steps: int | None = None, steer_steps: int | None = None,
-                 turn_on_stop: bool = True, stop_turn: float = 0.0, max_reverse: float = 0.05,
-                 intervention_penalty: float = 0.0, slow_factors: tuple[float, ...] = SLOW_FACTORS,
+                 turn_on_stop: bool = True, stop_turn: float = 0.0,
+                 max_reverse: float = MAX_REVERSE, intervention_penalty: float = 0.0,
+                 slow_factors: tuple[float, ...] = SLOW_FACTORS,
                  hold_steps: int | None = HOLD_STEPS, p_creep: float | None = None,
                  seed: int = 0, lazy_paths: bool | None = None) -> None:
         gym.utils.RecordConstructorArgs.__init__(  # for env.spec; a subclass records first
@@ -220,6 +242,7 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
             slow_factors=slow_factors, hold_steps=hold_steps, p_creep=p_creep, seed=seed,
             lazy_paths=lazy_paths)
         gym.Wrapper.__init__(self, env)
+        check_control_period(env, type(self).__name__)
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
         if not 0.0 <= p_min <= 1.0:
@@ -269,6 +292,25 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def _check_observations(self, value: gym.spaces.Space | dict) -> None:
         check_observations(value, self.observation_needs(), type(self).__name__,
                            self.observation_hint)
+
+    def _check_predictor(self, name: str) -> None:
+        """Score one row on a blank observation (``blank_observation`` of
+        ``observation_needs``): ValueError naming ``name`` (the predictor's argument) if that
+        raises anything or gives unusable probabilities. A learned shield calls it at the end of
+        its constructor, so that a net that does not fit the frames fails there, not as stops."""
+        who = f"{type(self).__name__}'s {name}"
+        needs = self.observation_needs()
+        shapes = ", ".join(f"{k} {e.describe()}" for k, e in needs.items())
+        twists = self.candidates(np.zeros(2, np.float32))[1][:1]
+        try:
+            _, why = self._score(blank_observation(needs), twists)
+        except Exception as err:
+            raise ValueError(f"{who} fails on a blank observation ({shapes}): "
+                             f"{type(err).__name__}: {err}. Pass a {name} that takes these "
+                             f"frames") from err
+        if why:
+            raise ValueError(f"{who} fails on a blank observation ({shapes}): {why}. Pass a "
+                             f"{name} that takes these frames")
 
     def _probabilities(self, obs: dict[str, np.ndarray], twists: np.ndarray) -> np.ndarray:
         """Traversable probabilities (rows, H + 1) of the twist sequences ``twists``
@@ -329,11 +371,13 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
         else:
             choice = self._decide_multipath(p, proposed, twists[1:1 + len(self.slow_factors), 0],
                                             stopped)
+        scored = np.isfinite(p) & (not failure)
         return {
             "mode": self.mode, "proposed": proposed, "executed": choice.executed,
             "source": choice.source, "intervened": not np.array_equal(choice.executed, proposed),
             "alarm": choice.alarm, "stop": choice.stop, "failure": failure, "rows": rows,
-            "twists": twists[:, 0].astype(np.float32), "probabilities": p,
+            "twists": twists[:, 0].astype(np.float32),
+            "probabilities": np.where(scored, p, 0.0).astype(np.float32), "scored": scored,
         }
 
     # ------------------------------------------------------------------ helpers
@@ -452,8 +496,6 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
         (None, "") if it gave None."""
         try:
             p = compute()
-        except BUGS:
-            raise
         except PREDICTION_ERRORS as e:  # fail safe (module docstring)
             return np.full(shape, np.nan, np.float32), f"{type(e).__name__}: {e}"
         if p is None:

@@ -14,20 +14,19 @@ robot drives plus ``lookahead``, not a learned guess at the one-bit label's 0.6 
 Slowing keeps the reach (multi-path, ``keep_reach``): a slowed proposal is scored with its
 lookahead grown by the speed it sheds times one period, so its first period's footprint ends
 where the proposal's does. Slowing then never takes the robot closer to what the proposal would
-have met than the proposal itself may go: with each row's own reach the robot crept up to walls
-at 1/2 and 1/4 speed until, 0.1-0.25 m away, the maps read the floor as free and it sped up
-into them (15 of 20 traced collisions; docs/experiments.md, sessions 16 and 21). After
+have met than the proposal itself may go: with each row's own reach a robot creeps up to a wall
+at 1/2 and 1/4 speed until, 0.1-0.25 m away, the maps read the floor as free and it speeds up
+into it (most of the reckless driver's collisions on the validation buildings). After
 ``hold_steps`` stops in a row the slowed rows go back to their own reach, so the creep rule
 still ends a hold.
 
 Steering keeps a margin (multi-path, ``steer_margin``): a path the shield would steer into (not
 the proposal, nor a path the driver proposes itself) is scored on a disc ``steer_margin`` wider.
-The collisions left were grazes: the contact points of traced reckless hits lay 5-18 mm inside
+Without it the reckless driver's collisions are grazes: their contact points lie 5-18 mm inside
 the disc's swept edge, at a wall's corner or a doorframe, which a 128 px map blurred over by a
-pixel or two cannot resolve (docs/experiments.md, session 22). The driver's own rows keep the
-disc, so a careful driver is not stopped for passing close to a wall, and after ``hold_steps``
-stops in a row the paths lose the margin too, so a tight doorway the shield would only steer
-through does not become a hold.
+pixel or two cannot resolve. The driver's own rows keep the disc, so a careful driver is not
+stopped for passing close to a wall, and after ``hold_steps`` stops in a row the paths lose the
+margin too, so a tight doorway the shield would only steer through does not become a hold.
 
 The env must give ``image`` and ``prev_image`` uint8 (S, S, 3) (the fisheye view at the net's
 ``image_size``) and ``twist`` (2,) float, as for :class:`~vunet_gym.shields.VUNetShield`.
@@ -47,28 +46,26 @@ from vunet_gym.shields.vunet_shield import _pretrained
 
 FLOOR_WEIGHTS = {"multipath": "floornet-future-wide", "early_warning": "floornet-future"}
 """The shipped FloorNet-future of each mode (weights file stems), chosen on the validation
-buildings (docs/experiments.md, sessions 24-25). Multi-path, 10 episodes per cell, Static /
-Pedestrians: width 24 let 2 / 2 reckless charges hit, at 23.5 / 8.3 % careful false stops,
-against 3 / 4 at 27.1 / 13.6 % at width 16; early warning, 20 per cell, Static / Pedestrians,
-at p_min 0.8: width 24 stopped the careful driver on 42.4 / 28.6 % of its steps, against 40.2 /
-12.7 % at width 16."""
+buildings. Multi-path, 10 episodes per cell, Static / Pedestrians: width 24 lets 2 / 2 reckless
+charges hit, at 23.5 / 8.3 % careful false stops, against 3 / 4 at 27.1 / 13.6 % at width 16;
+early warning, 20 per cell, Static / Pedestrians, at p_min 0.8: width 24 stops the careful
+driver on 42.4 / 28.6 % of its steps, against 40.2 / 12.7 % at width 16."""
 FLOOR_P_MIN = {"multipath": 0.8, "early_warning": 0.7}
-"""The default threshold of each mode, chosen on the validation buildings (docs/experiments.md).
-Multi-path, on the operating curve (careful and reckless drivers, 6 episodes per scenario,
-session 14): avoided 39 / 56 / 72 % of the reckless collisions at 13.7 / 17.6 / 31.3 % false
-stops for p_min 0.7 / 0.8 / 0.9. Early warning (session 24, 20 episodes per cell, three
-scenarios and drivers), 0.7 against 0.8: the same 5 of 60 reckless charges hit, careful false
-stops 25.0 against 26.3 %, noisy 15.4 against 18.9 % (Crossing alone slightly worse). A footprint's
-score is its lowest pixel, and FloorNet's errors are missed obstacles more than false ones, so
-the paper's 0.5 is too low here."""
+"""The default threshold of each mode, chosen on the validation buildings. Multi-path, on the
+operating curve (careful and reckless drivers, 6 episodes per scenario): 39 / 56 / 72 % of the
+reckless collisions avoided at 13.7 / 17.6 / 31.3 % false stops for p_min 0.7 / 0.8 / 0.9.
+Early warning (20 episodes per cell, three scenarios and drivers), 0.7 against 0.8: the same 5
+of 60 reckless charges hit, careful false stops 25.0 against 26.3 %, noisy 15.4 against 18.9 %
+(Crossing alone slightly worse). A footprint's score is its lowest pixel, and FloorNet's errors
+are missed obstacles more than false ones, so the paper's 0.5 is too low here."""
 
 FLOOR_P_CREEP: dict[str, float | None] = {"multipath": 0.5, "early_warning": 0.5}
 """The creep's threshold of each mode (``Shield``'s ``p_creep``; None = ``p_min``), chosen on the
-validation buildings (docs/experiments.md, session 28): the paper's 0.5. At every multi-path
-hold traced there, a doorway seam the label calls floor, the creep's p(t) read 0.57-0.62, under
-p_min 0.8. At 0.5, 20 episodes per cell, Static / Pedestrians / Crossing: careful false stops
-20.6 / 11.7 / 11.3 % against 31.4 / 16.5 / 20.3 % (multi-path) and 4.8 / 3.6 / 4.9 % against
-14.6 / 3.7 / 5.1 % (early warning), the same reckless charges hitting (9 and 1 of 60)."""
+validation buildings: the paper's 0.5. At the multi-path holds there, a doorway seam the label
+calls floor, the creep's p(t) reads 0.57-0.62, under p_min 0.8. At 0.5, 20 episodes per cell,
+Static / Pedestrians / Crossing: careful false stops 20.6 / 11.7 / 11.3 % against 31.4 / 16.5 /
+20.3 % (multi-path) and 4.8 / 3.6 / 4.9 % against 14.6 / 3.7 / 5.1 % (early warning), the same
+reckless charges hitting (9 and 1 of 60)."""
 
 STEER_MARGIN = 0.05
 """Metres added to the disc's radius on the paths the shield steers into (multi-path, until a
@@ -155,6 +152,7 @@ class FloorShield(Shield):
         self.observation_hint = (f"Make the env with image_view='fisheye' and image_size="
                                  f"{self.image_size} (FloorNet's image_size).")
         self._check_observations(env.observation_space)
+        self._check_predictor("floornet")
 
     def observation_needs(self) -> dict[str, Entry]:
         """``image``, ``prev_image`` uint8 (S, S, 3) with S = ``image_size``; ``twist`` (2,)."""

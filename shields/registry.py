@@ -11,13 +11,15 @@ from vunet_gym.envs.registration import SCENARIOS
 from vunet_gym.shields.depth_shield import DepthShield
 from vunet_gym.shields.floor_shield import FLOOR_P_MIN, FloorShield
 from vunet_gym.shields.oracle_shield import OracleShield
-from vunet_gym.shields.vunet_shield import VUNetShield, vunet_gonet_shield, vunet_t_shield
+from vunet_gym.shields.vunet_shield import VUNetShield, vunet_gonet_shield
 
 SHIELDS = {"floor": FloorShield, "vunet": VUNetShield, "vunet-gonet": vunet_gonet_shield,
-           "vunet-t": vunet_t_shield, "depth": DepthShield, "oracle": OracleShield}
-"""floor: one-shot future floor maps + footprint geometry; vunet: FloorNet's maps of the real
-frames moved along VUNet's grids + footprints; vunet-gonet: VUNet + GONet (the paper);
-vunet-t: VUNet + GONet-t."""
+           "depth": DepthShield, "oracle": OracleShield}
+"""floor (the default): one-shot future floor maps + footprint geometry; vunet: FloorNet's maps
+of the real frames moved along VUNet's grids + footprints; vunet-gonet: VUNet + GONet (the
+paper); depth: the Kinect-style depth threshold; oracle: privileged ground-truth look-ahead.
+Each builds on the shipped weights (GONet-t's do not ship: pass ``vunet-gym train gonet-t``'s
+as ``VUNetShield(env, gonet=GONet.from_pretrained(path))``)."""
 
 
 CAMERA_FREE = ("none", "depth", "oracle")

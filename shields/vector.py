@@ -2,20 +2,24 @@
 Stable-Baselines3 ``VecEnv``, ``VectorShield`` for a Gymnasium ``VectorEnv``.
 
 The sub-envs (in this process or in ``SubprocVecEnv`` / ``AsyncVectorEnv`` workers) are plain,
-unshielded envs; the wrapper holds one decider per sub-env (``Deciders``), the registry's
-shield built on a :class:`_Replay` (an env with the sub-env's spaces that only replays what the
+unshielded envs; the wrapper holds one decider per sub-env (``Deciders``): the shield, a
+registry name ("floor", "vunet", "vunet-gonet") or a callable ``make(env, **shield_kwargs)`` that
+returns a :class:`~vunet_gym.shields.base.Shield` (a subclass of your own, say), built on a
+:class:`_Replay` (an env with the sub-env's spaces and control period that only replays what the
 vector env returned), so every decision, ``info["shield"]``, ``info["cost"]``, the intervention
 penalty, the stop count and the fail safe are :class:`~vunet_gym.shields.base.Shield`'s own
-(``assess`` before the step, ``apply`` after).
+(``assess`` before the step, ``apply`` after). Such a shield must score from the observation
+alone: the depth shield (which reads the sub-env's depth camera and control period) and the
+privileged oracle (which reads its simulator) are refused; wrap each sub-env in them instead.
 
-For :class:`~vunet_gym.shields.floor_shield.FloorShield` the model lives once, in this process:
+For :class:`~vunet_gym.shields.floor_shield.FloorShield` (and its subclasses) the model lives
+once, in this process:
 each step stacks every sub-env's ``prev_image``, ``image`` and ``twist`` into one
 ``FloorNet.future`` call (N, steps, S, S), and each decider's net is a :class:`_BatchSlot` that
 hands it its own maps; the geometry and decisions then run per sub-env. If the batched call
 raises a prediction error, every sub-env calls the net alone, so the fail safe stops only the
 sub-env whose frame fails; NaN maps of one sub-env stop that sub-env only. Other shields score
-per sub-env (their nets once per decider); the privileged oracle reads the sub-env's simulator
-and is refused (wrap each sub-env in it instead).
+per sub-env (their nets once per decider).
 
 Gymnasium vector envs: next-step autoreset only (their default): on the step that resets a
 sub-env its action is ignored, so it is not assessed and its info has no "shield" entry, as
@@ -24,6 +28,7 @@ with a shield inside each sub-env.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import gymnasium as gym
@@ -31,19 +36,31 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv, VectorWrapper
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
-from vunet_gym.shields.base import BUGS, PREDICTION_ERRORS, Shield
+from vunet_gym.shields.base import PREDICTION_ERRORS, Shield
+from vunet_gym.shields.depth_shield import DepthShield
 from vunet_gym.shields.floor_shield import FloorShield
+from vunet_gym.shields.oracle_shield import OracleShield
 from vunet_gym.shields.registry import SHIELDS
 
-PRIVILEGED = ("oracle",)  # shields that read the sub-env's simulator, not its observation
+PER_ENV = {"depth": DepthShield, "oracle": OracleShield}
+"""Shields that read the sub-env's world, not only its observation: refused."""
+BATCHED = tuple(name for name in SHIELDS if name not in PER_ENV)
+ACCEPTED = (f"a registry name ({', '.join(repr(n) for n in BATCHED)}) or a callable "
+            f"make(env, **shield_kwargs) that returns a Shield scoring from the observation "
+            f"alone (e.g. a Shield subclass)")
+"""What a vector shield's ``shield`` argument may be (error messages)."""
 
 
 class _Replay(gym.Env):
-    """A sub-env's stand-in for its decider: its spaces, and ``step`` / ``reset`` return
-    ``result``, what the vector env just returned for that sub-env."""
+    """A sub-env's stand-in for its decider: its spaces and control period ``dt`` (seconds; None
+    if the sub-env has none), and ``step`` / ``reset`` return ``result``, what the vector env
+    just returned for that sub-env."""
 
-    def __init__(self, observation_space: gym.Space, action_space: gym.Space) -> None:
+    def __init__(self, observation_space: gym.Space, action_space: gym.Space,
+                 dt: float | None) -> None:
         self.observation_space, self.action_space = observation_space, action_space
+        if dt is not None:
+            self.dt = dt
         self.result: tuple = ()
 
     def step(self, action):
@@ -65,34 +82,55 @@ class _BatchSlot:
         return self.net.future(prev, cur, twist) if self.maps is None else self.maps
 
 
+def shield_maker(shield: str | Callable[..., Shield]) -> Callable[..., Shield]:
+    """``make(env, **shield_kwargs)`` of a vector shield's ``shield`` argument (``ACCEPTED``);
+    ValueError for a shield that reads the sub-env's world, TypeError for anything else."""
+    if isinstance(shield, str):
+        if shield in PER_ENV:
+            raise ValueError(f"a vector shield cannot batch {shield!r}: it reads each sub-env's "
+                             f"world, not only its observation; wrap each sub-env in it instead "
+                             f"(e.g. make_vec_env(lambda: make_shield({shield!r}, "
+                             f"gym.make(...)))). A vector shield accepts {ACCEPTED}")
+        if shield not in SHIELDS:
+            raise ValueError(f"shield must be one of {ACCEPTED}, got {shield!r}")
+        return SHIELDS[shield]
+    if isinstance(shield, type) and issubclass(shield, tuple(PER_ENV.values())):
+        raise ValueError(f"a vector shield cannot batch {shield.__name__}: it reads each "
+                         f"sub-env's world; wrap each sub-env in it instead")
+    if not callable(shield):
+        raise TypeError(f"shield must be one of {ACCEPTED}, got {type(shield).__name__} "
+                        f"{shield!r}")
+    return shield
+
+
 class Deciders:
     """One ``shield`` decider per sub-env on a :class:`_Replay`, and the batched scoring.
 
     Args:
-        n: sub-envs.
         observation_space, action_space: one sub-env's.
-        shield: a name in ``vunet_gym.shields.SHIELDS`` but the privileged "oracle".
+        periods: each sub-env's control period ``dt``, seconds (None: it has none), one per
+            sub-env; a shield refuses one other than 1/3 s.
+        shield: a registry name or a callable (``ACCEPTED``, module docstring).
         shield_kwargs: the shield's keyword arguments, the same for every sub-env (e.g. ``mode``,
             ``p_min``, ``floornet``: without one, FloorShield's shipped net is loaded once).
     """
 
-    def __init__(self, n: int, observation_space: gym.Space, action_space: gym.Space,
-                 shield: str, **shield_kwargs: Any) -> None:
-        if shield not in SHIELDS or shield in PRIVILEGED:
-            raise ValueError(f"shield must be one of "
-                             f"{tuple(s for s in SHIELDS if s not in PRIVILEGED)} (the oracle "
-                             f"reads each sub-env's simulator: wrap the sub-envs in it), got "
-                             f"{shield!r}")
-        make = SHIELDS[shield]
-        self.replays = [_Replay(observation_space, action_space) for _ in range(n)]
+    def __init__(self, observation_space: gym.Space, action_space: gym.Space,
+                 periods: Sequence[float | None], shield: str | Callable[..., Shield],
+                 **shield_kwargs: Any) -> None:
+        make = shield_maker(shield)
+        self.replays = [_Replay(observation_space, action_space, dt) for dt in periods]
         first = make(self.replays[0], **shield_kwargs)
+        if not isinstance(first, Shield):
+            raise TypeError(f"shield {shield!r} returned a {type(first).__name__}, not a "
+                            f"Shield; a vector shield accepts {ACCEPTED}")
         self.net = first.floornet if isinstance(first, FloorShield) else None
         self.slots = [_BatchSlot(self.net) for _ in self.replays] if self.net is not None else []
         self.shields: list[Shield] = (
             [make(r, **{**shield_kwargs, "floornet": s})
              for r, s in zip(self.replays, self.slots, strict=True)]
             if self.slots else [first] + [make(r, **shield_kwargs) for r in self.replays[1:]])
-        self.obs: list[dict[str, np.ndarray] | None] = [None] * n
+        self.obs: list[dict[str, np.ndarray] | None] = [None] * len(periods)
 
     def reset(self, i: int, obs: dict[str, np.ndarray], info: dict, seed: int | None = None):
         """Sub-env ``i`` has reset (seeded with ``seed``) to ``obs``."""
@@ -130,8 +168,6 @@ class Deciders:
         try:
             maps = np.asarray(self.net.future(*(np.stack([self.obs[i][k] for i in which])
                                                 for k in ("prev_image", "image", "twist"))))
-        except BUGS:
-            raise
         except PREDICTION_ERRORS:
             return
         if maps.ndim and len(maps) == len(which):
@@ -147,12 +183,14 @@ def split(obs: dict[str, np.ndarray], n: int) -> list[dict[str, np.ndarray]]:
 
 
 class VecShield(VecEnvWrapper):
-    """The shield ``shield`` (a registry name) over every sub-env of the SB3 ``venv`` of
-    unshielded envs (module docstring); ``shield_kwargs`` as for :class:`Deciders`."""
+    """The shield ``shield`` (a registry name or a callable, module docstring) over every sub-env
+    of the SB3 ``venv`` of unshielded envs; ``shield_kwargs`` as for :class:`Deciders`."""
 
-    def __init__(self, venv: VecEnv, shield: str = "floor", **shield_kwargs: Any) -> None:
-        self.deciders = Deciders(venv.num_envs, venv.observation_space, venv.action_space,
-                                 shield, **shield_kwargs)
+    def __init__(self, venv: VecEnv, shield: str | Callable[..., Shield] = "floor",
+                 **shield_kwargs: Any) -> None:
+        periods = venv.get_attr("dt") if venv.has_attr("dt") else [None] * venv.num_envs
+        self.deciders = Deciders(venv.observation_space, venv.action_space, periods, shield,
+                                 **shield_kwargs)
         super().__init__(venv)
         self.net = self.deciders.net
         self._seeds: list[int | None] = [None] * venv.num_envs
@@ -190,17 +228,22 @@ class VecShield(VecEnvWrapper):
 
 
 class VectorShield(VectorWrapper):
-    """The shield ``shield`` (a registry name) over every sub-env of the Gymnasium ``env``
-    (next-step autoreset, module docstring); ``shield_kwargs`` as for :class:`Deciders`."""
+    """The shield ``shield`` (a registry name or a callable, module docstring) over every sub-env
+    of the Gymnasium ``env`` (next-step autoreset); ``shield_kwargs`` as for :class:`Deciders`."""
 
-    def __init__(self, env: VectorEnv, shield: str = "floor", **shield_kwargs: Any) -> None:
+    def __init__(self, env: VectorEnv, shield: str | Callable[..., Shield] = "floor",
+                 **shield_kwargs: Any) -> None:
         mode = env.metadata.get("autoreset_mode", AutoresetMode.NEXT_STEP)
         if mode != AutoresetMode.NEXT_STEP:
             raise ValueError(f"VectorShield needs a vector env with next-step autoreset, got "
                              f"{mode}")
         super().__init__(env)
-        self.deciders = Deciders(env.num_envs, env.single_observation_space,
-                                 env.single_action_space, shield, **shield_kwargs)
+        try:
+            periods = list(env.get_attr("dt"))
+        except AttributeError:  # sub-envs without a control period
+            periods = [None] * env.num_envs
+        self.deciders = Deciders(env.single_observation_space, env.single_action_space, periods,
+                                 shield, **shield_kwargs)
         self.net = self.deciders.net
         self._resetting = np.zeros(env.num_envs, bool)
 

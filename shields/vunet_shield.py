@@ -91,7 +91,8 @@ class VUNetShield(Shield):
     runs FloorNet on each predicted frame. ``estimator="gonet"`` (the paper's):
     p(t) is GONet on the current frame, p(t + k) GONet on the k-th predicted frame. With GONet-t
     (``gonet.temporal``) the LSTM runs over the real frames of the episode and each path's
-    predictions continue from the state after the current one. All rows
+    predictions continue from the state after the current one (no GONet-t weights ship: ``vunet-gym
+    train gonet-t`` makes them, ``gonet=GONet.from_pretrained(path)`` passes them). All rows
     (multi-path: the proposed action and the five paths) go through one ``predict`` call, so the
     real frames are encoded once for every path, and all rows * horizon predicted frames through
     one ``traversability`` (or ``floor``) call. Decisions are lazy (``lazy_paths``, see
@@ -149,6 +150,12 @@ class VUNetShield(Shield):
                                  f"and {estimator}= for these frames.")
         self._check_observations(env.observation_space)
         self.temporal = bool(getattr(self.gonet, "temporal", False))
+        self._forget()
+        self._check_predictor(f"vunet / {estimator}")
+        self._forget()
+
+    def _forget(self) -> None:
+        """Drop what the shield remembers of the real frames (a new episode)."""
         # GONet-t: the state after the real frames fed so far, the real frames since (not fed:
         # applied without being scored), and (frame, state after it, p(t)) of the frame scored
         # last, reused while the same frame is assessed again
@@ -166,7 +173,7 @@ class VUNetShield(Shield):
         return {"image": frame, "prev_image": frame, "twist": Entry((2,), np.floating)}
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        self._lstm_state, self._unfed, self._lstm, self._real = None, [], None, []
+        self._forget()
         return super().reset(seed=seed, options=options)
 
     def apply(self, verdict: dict[str, Any]):
@@ -254,10 +261,3 @@ def vunet_gonet_shield(env: gym.Env, mode: str = "multipath",
     """The paper's :class:`VUNetShield`: VUNet's views scored by GONet (by default the shipped
     one)."""
     return VUNetShield(env, mode, gonet=gonet, estimator="gonet", **kwargs)
-
-
-def vunet_t_shield(env: gym.Env, mode: str = "multipath",
-                   gonet: TraversabilityEstimator | None = None, **kwargs: Any) -> VUNetShield:
-    """A :class:`VUNetShield` scored by GONet-t, by default the shipped one
-    (``vunet-gym train gonet-t``)."""
-    return VUNetShield(env, mode, gonet=gonet or _pretrained("GONet", "gonet-t"), **kwargs)

@@ -113,7 +113,28 @@ def test_learned_cells_are_keyed_by_the_shipped_weights(monkeypatch):
     assert cfg.cell_key("vunet", float("nan")) != shipped  # so old cells raise "made with"
     assert cfg.cell_key("vunet", float("nan"))["weights"] == "vunet+floornet"
     assert cfg.cell_key("vunet-gonet", float("nan"))["weights"] == "vunet+gonet"
-    assert cfg.cell_key("vunet-t", float("nan"))["weights"] == "vunet+gonet-t"
+
+
+def test_every_offered_shield_builds_on_the_shipped_weights():
+    """The registry, eval-shield and the CLI offer only shields whose weights ship: GONet-t's
+    do not (``vunet-gym train gonet-t`` makes them; pass them as VUNetShield's ``gonet``)."""
+    import gymnasium as gym
+
+    from vunet_gym.cli.main import build_parser
+    from vunet_gym.evaluation.closed_loop import SHIELD_NAMES
+    from vunet_gym.shields import SHIELDS, make_shield
+
+    assert "vunet-t" not in SHIELDS and "vunet-t" not in SHIELD_NAMES
+    env = gym.make("vunet_gym/Static-v0", buildings=[3])
+    for name in SHIELD_NAMES:
+        make_shield(name, env)  # loads the shipped weights where the shield has nets
+    with pytest.raises(ValueError, match="shield must be 'none' or one of"):
+        make_shield("vunet-t", env)
+    env.close()
+    for command in (["eval-shield", "--shields", "vunet-t"], ["train-rl", "--shield", "vunet-t"],
+                    ["teleop", "--shield", "vunet-t"]):
+        with pytest.raises(SystemExit):
+            build_parser().parse_args(command)
 
 
 def test_cells_are_keyed_by_the_effective_windows():

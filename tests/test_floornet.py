@@ -120,6 +120,7 @@ def test_the_vunet_shield_moves_the_real_frames_maps_along_the_grids():
     shield = VUNetShield(gym.make("vunet_gym/Static-v0", buildings=[3]), vunet=vunet,
                          floornet=floornet, lazy_paths=False)
     assert shield.maps == "grid"
+    floornet.batches.clear()  # the construction's check of the predictors on a blank frame
     shield.reset(seed=0)
     verdict = shield.assess(np.array([0.5, 0.0], np.float32))
     for _ in range(2):

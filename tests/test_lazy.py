@@ -84,7 +84,7 @@ def test_lazy_decisions_equal_eager_on_real_frames(nets, estimator):
         eager, lazy = assess_both(shield, driver(shield), i)
         for key in KEYS:
             np.testing.assert_array_equal(lazy[key], eager[key], err_msg=f"{key}, decision {i}")
-        scored = np.isfinite(lazy["probabilities"])
+        scored = lazy["scored"]
         np.testing.assert_allclose(lazy["probabilities"][scored],
                                    eager["probabilities"][scored], atol=1e-6)
         np.testing.assert_array_equal(lazy["probabilities"][:, 0],  # p(t): every row, exactly
@@ -121,7 +121,7 @@ def test_lazy_early_warning_equals_eager_and_skips_the_creep_rollout(nets):
         for key in KEYS:
             np.testing.assert_array_equal(lazy[key], eager[key], err_msg=f"{key}, decision {i}")
         np.testing.assert_array_equal(lazy["probabilities"][:, 0], eager["probabilities"][:, 0])
-        assert np.isnan(lazy["probabilities"][1, 1:]).all()  # the creep's p(t) is all it reads
+        assert not lazy["scored"][1, 1:].any()  # the creep's p(t) is all it reads
         sources.append(lazy["source"])
         if shield.apply(lazy)[2]:
             shield.reset()

@@ -9,7 +9,13 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
 import vunet_gym  # noqa: F401  (registers the ids)
-from vunet_gym.shields import DepthShield, OracleShield, VUNetShield, riskiest_twist
+from vunet_gym.shields import (
+    DepthShield,
+    OracleShield,
+    PredictionError,
+    VUNetShield,
+    riskiest_twist,
+)
 from vunet_gym.shields import decision as dc
 from vunet_gym.shields.decision import multipath_twists, path_names
 
@@ -61,6 +67,7 @@ def shielded(future, mode="multipath", now=0.9, env_id="vunet_gym/Static-v0", **
     env = gym.make(env_id, **FAST)
     kw.setdefault("slow_factors", ())
     shield = VUNetShield(env, mode=mode, vunet=StubVUNet(), gonet=StubGONet(future, now), **kw)
+    shield.vunet.calls.clear()  # the construction's check of the predictor on a blank frame
     shield.reset(seed=0)
     return shield
 
@@ -223,6 +230,8 @@ def test_gonet_t_state_follows_the_real_frames_once_per_step():
     env = gym.make("vunet_gym/Static-v0", **FAST)
     gonet = StubGONetT(lambda v, w, s: 0.2 if w > 0.9 else 0.8)
     shield = VUNetShield(env, mode="multipath", vunet=StubVUNet(), gonet=gonet, lazy_paths=False)
+    gonet.real_from.clear()  # the construction's check of the predictor on a blank frame
+    gonet.predicted_from.clear()
     shield.reset(seed=0)
     for _ in range(3):
         shield.assess(np.array([0.3, 0.0], np.float32))  # assessing again reuses p(t)
@@ -340,23 +349,35 @@ def test_early_warning_releases_a_held_proposal_while_the_real_frame_is_clear():
 
 # ---------------------------------------------------------------------------- fail safe, info
 class Broken(StubVUNet):
+    """Predictions raise ``error`` once it is set (after the construction's check)."""
+
+    error: Exception | None = None
+
     def predict(self, *args):
-        raise RuntimeError("boom")
+        if self.error is not None:
+            raise self.error
+        return super().predict(*args)
+
+
+def broken_shield(error: Exception, mode: str = "multipath") -> VUNetShield:
+    env = gym.make("vunet_gym/Static-v0", **FAST)
+    shield = VUNetShield(env, mode=mode, vunet=Broken(), gonet=StubGONet(lambda *a: 0.9))
+    shield.vunet.error = error
+    shield.reset(seed=0)
+    return shield
 
 
 @pytest.mark.parametrize("mode", ["early_warning", "multipath"])
 def test_fail_safe_on_error_and_nan(mode):
-    env = gym.make("vunet_gym/Static-v0", **FAST)
-    shield = VUNetShield(env, mode=mode, vunet=Broken(), gonet=StubGONet(lambda *a: 0.9))
-    shield.reset(seed=0)
+    shield = broken_shield(PredictionError("boom"), mode)
     info = step(shield, [0.5, 0.2])
-    assert info["stop"] and "RuntimeError: boom" in info["failure"]
+    assert info["stop"] and "PredictionError: boom" in info["failure"]
     np.testing.assert_allclose(info["executed"], [0.0, 0.2])
-    assert np.isnan(info["probabilities"]).all()
+    assert np.isfinite(info["probabilities"]).all() and not info["scored"].any()
     shield.vunet = StubVUNet()
     shield.gonet = StubGONet(lambda *a: float("nan"))
     info = step(shield, [0.5, 0.2])
-    assert info["stop"] and "NaN" in info["failure"]
+    assert info["stop"] and "NaN" in info["failure"] and not info["scored"].any()
     shield.gonet = StubGONet(lambda *a: 0.9)
     assert step(shield, [0.5, 0.2])["failure"] == ""
     shield.close()
@@ -364,28 +385,16 @@ def test_fail_safe_on_error_and_nan(mode):
 
 @pytest.mark.parametrize("error", [FloatingPointError, MemoryError])
 def test_fail_safe_on_numerical_errors(error):
-    class Failing(StubVUNet):
-        def predict(self, *args):
-            raise error("overflow")
-
-    env = gym.make("vunet_gym/Static-v0", **FAST)
-    shield = VUNetShield(env, vunet=Failing(), gonet=StubGONet(lambda *a: 0.9))
-    shield.reset(seed=0)
+    shield = broken_shield(error("overflow"))
     info = step(shield, [0.5, 0.2])
     assert info["stop"] and info["failure"] == f"{error.__name__}: overflow"
     shield.close()
 
 
 @pytest.mark.parametrize("error", [TypeError, AttributeError, KeyError, IndexError, NameError,
-                                   ValueError, NotImplementedError])
+                                   ValueError, NotImplementedError, RuntimeError])
 def test_programming_errors_propagate(error):
-    class Buggy(StubVUNet):
-        def predict(self, *args):
-            raise error("a bug")
-
-    env = gym.make("vunet_gym/Static-v0", **FAST)
-    shield = VUNetShield(env, vunet=Buggy(), gonet=StubGONet(lambda *a: 0.9))
-    shield.reset(seed=0)
+    shield = broken_shield(error("a bug"))
     with pytest.raises(error, match="a bug"):
         step(shield, [0.5, 0.2])
     shield.close()
@@ -464,7 +473,7 @@ def test_info_contract_penalty_and_bad_actions():
     _, reward, _, _, info = shield.step(np.array([0.5, 0.0], np.float32))
     s = info["shield"]
     assert set(s) == {"mode", "proposed", "executed", "source", "intervened", "alarm", "stop",
-                      "failure", "rows", "twists", "probabilities"}
+                      "failure", "rows", "twists", "probabilities", "scored"}
     assert s["proposed"].dtype == s["executed"].dtype == np.float32
     assert s["probabilities"].shape == (6, 5) and s["twists"].shape == (6, 2)
     assert info["cost"] == 0.0 and s["intervened"]
@@ -481,9 +490,7 @@ def test_info_contract_penalty_and_bad_actions():
 
 @pytest.mark.filterwarnings("ignore::UserWarning")  # wrapper, infinite goal bound, action range
 def test_env_checkers_pass_on_wrapped_envs():
-    # eager: gymnasium's checker compares infos with np.allclose, to which the NaN of rows a
-    # lazy decision did not score are never equal
-    for shield in (shielded(lambda v, w, s: 0.9, lazy_paths=False),
+    for shield in (shielded(lambda v, w, s: 0.9),  # lazy, as by default
                    DepthShield(gym.make("vunet_gym/Static-v0", **FAST).unwrapped)):
         gym_check_env(shield, skip_render_check=True)
         sb3_check_env(shield, warn=True)
@@ -604,3 +611,80 @@ def test_op_profile_lists_where_a_real_decision_spends_its_time(one_torch_thread
     assert [r["ms"] for r in rows] == sorted((r["ms"] for r in rows), reverse=True)
     assert any("conv" in r["op"] for r in rows)  # the nets' convolutions dominate
     shield.close()
+
+
+# ---------------------------------------------------------------------------- API contract
+def test_shields_refuse_an_env_of_another_control_period():
+    """The nets, horizon and windows count periods of 1/3 s: a 10 Hz env is refused by name."""
+    from vunet_gym.shields import make_shield
+
+    env = gym.make("vunet_gym/Static-v0", control_hz=10, **FAST)
+    for name in ("floor", "depth", "oracle"):
+        with pytest.raises(ValueError, match=r"control period of 1/3 s.*0\.1 s.*control_hz=3"):
+            make_shield(name, env)
+    with pytest.raises(ValueError, match="control period"):
+        VUNetShield(env, vunet=StubVUNet(), gonet=StubGONet(lambda *a: 0.9))
+    env.close()
+
+
+class MisSizedFloorNet:
+    """A user's two-frame FloorNet whose layer was built for 64 px frames: torch raises."""
+
+    image_size, steps = 128, 5
+
+    def __init__(self) -> None:
+        import torch
+
+        self.calls = 0
+        self.layer = torch.nn.Linear(64 * 64 * 3, 5 * 128 * 128)
+
+    def future(self, prev, cur, twist):
+        import torch
+
+        self.calls += 1
+        x = torch.as_tensor(np.asarray(cur), dtype=torch.float32).reshape(1, -1)
+        return torch.sigmoid(self.layer(x)).reshape(1, 5, 128, 128).detach().numpy()
+
+
+def test_a_mis_sized_net_is_refused_at_construction_not_turned_into_stops():
+    from vunet_gym.shields import FloorShield
+    from vunet_gym.shields.base import PREDICTION_ERRORS
+
+    assert RuntimeError not in PREDICTION_ERRORS  # torch's shape, dtype and device bugs
+    env = gym.make("vunet_gym/Static-v0", **FAST)
+    with pytest.raises(ValueError, match=r"FloorShield's floornet fails on a blank observation"
+                                         r".*RuntimeError.*mat1 and mat2"):
+        FloorShield(env, floornet=MisSizedFloorNet())
+    env.close()
+
+
+def test_a_runtime_error_after_construction_propagates():
+    class Flaky(StubVUNet):
+        """Fine when checked at construction, a bug on the first real call."""
+
+        def predict(self, *args):
+            if self.calls:
+                raise RuntimeError("mat1 and mat2 shapes cannot be multiplied")
+            return super().predict(*args)
+
+    shield = VUNetShield(gym.make("vunet_gym/Static-v0", **FAST), vunet=Flaky(),
+                         gonet=StubGONet(lambda *a: 0.9))
+    shield.reset(seed=0)
+    with pytest.raises(RuntimeError, match="mat1"):
+        step(shield, [0.5, 0.2])
+    shield.close()
+
+
+def test_lazy_probabilities_are_finite_with_a_mask_of_the_scored_entries():
+    shield = shielded(lambda v, w, s: 0.9)  # lazy: a safe proposal is all it rolls out
+    info = step(shield, [0.2, -0.3])
+    p, scored = info["probabilities"], info["scored"]
+    assert np.isfinite(p).all() and scored.dtype == bool and scored.shape == p.shape
+    assert scored[:, 0].all()  # p(t) from the real frame, for every row
+    assert scored[0].all() and not scored[1:, 1:].any()  # the proposal alone rolled out
+    np.testing.assert_allclose(p[scored], 0.9)
+    assert (p[~scored] == 0.0).all()
+    eager = shielded(lambda v, w, s: 0.9, lazy_paths=False)
+    assert step(eager, [0.2, -0.3])["scored"].all()
+    shield.close()
+    eager.close()

@@ -12,6 +12,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 import vunet_gym  # noqa: F401  (registers the ids)
 from vunet_gym import FloorNet
 from vunet_gym.models.floornet import FloorNetModel
+from vunet_gym.shields.base import PredictionError
 from vunet_gym.shields.floor_shield import FloorShield
 from vunet_gym.shields.vector import VecShield, VectorShield
 
@@ -39,7 +40,7 @@ class CountingNet:
         frames = np.reshape(cur, (-1, *np.shape(cur)[-3:]))  # (N, S, S, 3) or one (S, S, 3)
         hit = [self.bad is not None and np.array_equal(c, self.bad) for c in frames]
         if any(hit) and self.fail == "raise":
-            raise RuntimeError("bad frame")
+            raise PredictionError("bad frame")
         maps[np.array(hit, bool)] = np.nan
         return maps
 
@@ -81,8 +82,9 @@ def test_batched_decisions_are_the_per_env_shields(net):
     (through episode ends), with one net call of all 3 sub-envs per step."""
     per_env = rollout(DummyVecEnv([lambda: FloorShield(make_env(), floornet=net, p_min=P_MIN)] * 3))
     counting = CountingNet(net)
-    batched = rollout(VecShield(DummyVecEnv([make_env] * 3), "floor", floornet=counting,
-                                p_min=P_MIN))
+    batched = VecShield(DummyVecEnv([make_env] * 3), "floor", floornet=counting, p_min=P_MIN)
+    counting.batches.clear()  # the construction's check of the net, per decider
+    batched = rollout(batched)
     assert counting.batches == [3] * 14
     sources = set()
     for step_a, step_b in zip(per_env, batched, strict=True):
@@ -115,8 +117,10 @@ def test_gymnasium_vector_shield_decides_as_a_shield_per_sub_env(net):
     per_env = gymnasium_rollout(gym.vector.SyncVectorEnv(
         [lambda: FloorShield(make_env(), floornet=net, p_min=P_MIN)] * 2))
     counting = CountingNet(net)
-    batched = gymnasium_rollout(VectorShield(gym.vector.SyncVectorEnv([make_env] * 2), "floor",
-                                             floornet=counting, p_min=P_MIN))
+    batched = VectorShield(gym.vector.SyncVectorEnv([make_env] * 2), "floor", floornet=counting,
+                           p_min=P_MIN)
+    counting.batches.clear()  # the construction's check of the net, per decider
+    batched = gymnasium_rollout(batched)
     for a, b in zip(per_env, batched, strict=True):
         np.testing.assert_array_equal(a["mask"], b["mask"])
         np.testing.assert_array_equal(np.array(list(a["executed"])),
@@ -137,6 +141,7 @@ def test_one_sub_envs_bad_frame_stops_that_sub_env_only(net, fail):
     probe.close()
     shield = VecShield(DummyVecEnv([make_env] * 2), "floor",
                        floornet=CountingNet(net, bad, fail), p_min=P_MIN)
+    shield.net.batches.clear()  # the construction's check of the net, per decider
     shield.seed(0)
     shield.reset()
     infos = shield.step(np.array([[0.3, 0.0], [0.3, 0.0]], np.float32))[3]
@@ -153,17 +158,66 @@ def test_subprocess_sub_envs_with_the_model_in_this_process(net):
     counting = CountingNet(net)
     shield = VecShield(SubprocVecEnv([make_env] * 2, start_method="forkserver"), "floor",
                        floornet=counting, p_min=P_MIN)
+    counting.batches.clear()  # the construction's check of the net, per decider
     steps = rollout(shield, steps=3)
     assert counting.batches == [2] * 3
     assert all(len(s) == 2 and s[0][1] and s[1][1] for s in steps)
 
 
-def test_privileged_shields_and_same_step_autoreset_are_refused():
-    with pytest.raises(ValueError, match="oracle"):
-        VecShield(DummyVecEnv([make_env]), "oracle")
+def test_vector_shields_import_from_the_package():
+    import vunet_gym.shields as shields
+
+    assert shields.VecShield is VecShield and shields.VectorShield is VectorShield
+    default = [line for line in shields.__doc__.splitlines() if "default" in line]
+    assert default and all("FloorShield" in line for line in default)  # the default shield
+
+
+@pytest.mark.parametrize("name", ["depth", "oracle"])
+def test_shields_that_read_a_sub_envs_world_are_refused_up_front(name):
+    venv = DummyVecEnv([make_env])
+    with pytest.raises(ValueError, match=rf"{name!r}: it reads each sub-env's world.*wrap each "
+                                         r"sub-env in it.*accepts a registry name \('floor', "
+                                         r"'vunet', 'vunet-gonet'\) or a callable"):
+        VecShield(venv, name)
+    venv.close()
     venv = gym.vector.SyncVectorEnv([make_env], autoreset_mode=gym.vector.AutoresetMode.SAME_STEP)
     with pytest.raises(ValueError, match="next-step autoreset"):
-        VectorShield(venv, "depth")
+        VectorShield(venv, "floor")
+    venv.close()
+
+
+class Wary(FloorShield):
+    """A user's own shield: the floor shield that never lets a proposal faster than 0.3 m/s
+    through (its p(t + 1) is 0 then)."""
+
+    def _probabilities(self, obs, twists):
+        p = super()._probabilities(obs, twists)
+        p[twists[:, 0, 0] > 0.3, 1] = 0.0
+        return p
+
+
+def test_a_users_own_shield_is_batched_as_it_decides_per_env(net):
+    per_env = rollout(DummyVecEnv([lambda: Wary(make_env(), floornet=net, p_min=P_MIN)] * 2))
+    counting = CountingNet(net)
+    batched = VecShield(DummyVecEnv([make_env] * 2), Wary, floornet=counting, p_min=P_MIN)
+    counting.batches.clear()  # the construction's check of the net, per decider
+    batched = rollout(batched)
+    assert counting.batches == [2] * 14  # one batched FloorNet call per step
+    for step_a, step_b in zip(per_env, batched, strict=True):
+        for (ex_a, src_a, *_), (ex_b, src_b, *_) in zip(step_a, step_b, strict=True):
+            np.testing.assert_array_equal(ex_a, ex_b)
+            assert src_a == src_b
+    assert all(ex[0] <= 0.3 for step in batched for ex, *_ in step)
+    with pytest.raises(TypeError, match="shield must be one of .* or a callable"):
+        VecShield(DummyVecEnv([make_env]), 3)
+    with pytest.raises(TypeError, match="returned a str, not a Shield"):
+        VecShield(DummyVecEnv([make_env]), lambda env, **kw: "floor")
+
+
+def test_sub_envs_of_another_control_period_are_refused(net):
+    venv = DummyVecEnv([lambda: gym.make("vunet_gym/Static-v0", buildings=[3], control_hz=10)])
+    with pytest.raises(ValueError, match="control period of 1/3 s"):
+        VecShield(venv, "floor", floornet=net)
     venv.close()
 
 

@@ -182,9 +182,9 @@ def overlay(view: np.ndarray, verdict: dict, paths: tuple[str, ...], steps: int,
     scale = 3
     img = cv2.resize(view, (view.shape[1] * scale, view.shape[0] * scale),
                      interpolation=cv2.INTER_LINEAR)
-    for name, twist, p in zip(verdict["rows"], verdict["twists"], verdict["probabilities"],
-                              strict=True):
-        if name not in paths or not np.all(np.isfinite(p)):
+    for name, twist, p, scored in zip(verdict["rows"], verdict["twists"],
+                                      verdict["probabilities"], verdict["scored"], strict=True):
+        if name not in paths or not scored.all():
             continue
         q = float(p[1:].min())
         colour = (int(255 * (1 - q)), int(255 * q), 40)

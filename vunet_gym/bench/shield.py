@@ -215,9 +215,9 @@ def _compare(runs: dict, reference: dict) -> tuple[float, float]:
     pairs = [(v, r) for key, verdicts in runs.items()
              for v, r in zip(verdicts, reference[key], strict=True)]
     same = sum(all(np.array_equal(v[k], r[k]) for k in DECISION_KEYS) for v, r in pairs)
-    diffs = [np.abs(v["probabilities"] - r["probabilities"]) for v, r in pairs]
-    return same / len(pairs), max((float(np.nanmax(d)) for d in diffs if np.isfinite(d).any()),
-                                  default=0.0)
+    diffs = [np.abs(v["probabilities"] - r["probabilities"])[v["scored"] & r["scored"]]
+             for v, r in pairs]
+    return same / len(pairs), max((float(d.max()) for d in diffs if d.size), default=0.0)
 
 
 def _ms(times: list[float]) -> float | None:

@@ -116,7 +116,7 @@ def add_shield_commands(sub: argparse._SubParsersAction) -> None:
     from vunet_gym.cli.main import add_backend_arguments
     from vunet_gym.envs.drivers import EVAL_STYLES as DRIVERS
     from vunet_gym.envs.registration import SCENARIOS
-    from vunet_gym.evaluation.closed_loop import SHIELD_CHOICES, SHIELD_NAMES
+    from vunet_gym.evaluation.closed_loop import SHIELD_NAMES
 
     ev = sub.add_parser(
         "eval-shield", help="closed-loop evaluation: scenario x driver x shield on held-out "
@@ -130,11 +130,11 @@ def add_shield_commands(sub: argparse._SubParsersAction) -> None:
                     help="comma-separated (default: all: Static,Pedestrians,Crossing)")
     ev.add_argument("--drivers", type=csv_choices(DRIVERS), default=DRIVERS,
                     help="comma-separated (default: careful,reckless,noisy)")
-    ev.add_argument("--shields", type=csv_choices(SHIELD_CHOICES), default=SHIELD_NAMES,
+    ev.add_argument("--shields", type=csv_choices(SHIELD_NAMES), default=SHIELD_NAMES,
                     help="comma-separated (default: none,floor,vunet,vunet-gonet,depth,oracle; "
                     "floor: one-shot future floor maps + footprint geometry, vunet: VUNet + "
-                    "FloorNet footprints, vunet-gonet: VUNet + GONet as in the paper, vunet-t: "
-                    "VUNet + GONet-t (needs `train gonet-t`))")
+                    "FloorNet footprints, vunet-gonet: VUNet + GONet as in the paper, depth: the "
+                    "Kinect-style depth threshold, oracle: privileged look-ahead)")
     ev.add_argument("--episodes", type=int, default=20, help="episodes per cell (default: 20)")
     ev.add_argument("--max-steps", type=int, default=150,
                     help="control periods of 1/3 s per episode (default: 150 = 50 s)")
@@ -178,7 +178,7 @@ def add_shield_commands(sub: argparse._SubParsersAction) -> None:
         description="Stable-Baselines3 PPO; the policy sees goal distance/bearing, the measured "
         "twist and a coarse depth range scan; the shield sees the camera. Logs cumulative cost "
         "(collisions + falls), return and success, and compares every run under OUT.")
-    rl.add_argument("--shield", choices=SHIELD_CHOICES, default="none",
+    rl.add_argument("--shield", choices=SHIELD_NAMES, default="none",
                     help="shield in the loop (default: none)")
     rl.add_argument("--steps", type=int, default=8000,
                     help="environment steps of 1/3 s over all sub-envs, rounded up to whole PPO "
@@ -236,7 +236,7 @@ def add_shield_commands(sub: argparse._SubParsersAction) -> None:
         "turn at 0.8 rad/s; space stops, r resets, q or Esc quits.")
     tp.add_argument("--scenario", choices=tuple(SCENARIOS), default="Crossing",
                     help="environment (default: Crossing)")
-    tp.add_argument("--shield", choices=SHIELD_CHOICES, default="vunet", help="(default: vunet)")
+    tp.add_argument("--shield", choices=SHIELD_NAMES, default="vunet", help="(default: vunet)")
     tp.add_argument("--mode", choices=("multipath", "early_warning"), default="multipath",
                     help="shield mode (default: multipath)")
     tp.add_argument("--seed", type=int, default=0, help="episode seed (default: 0)")

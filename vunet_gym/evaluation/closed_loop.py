@@ -42,10 +42,9 @@ from vunet_gym.provenance import shipped_weights_digest, source_digest
 from vunet_gym.shields.floor_shield import FLOOR_WEIGHTS
 from vunet_gym.shields.registry import default_p_min, make_shielded_env
 
-SHIELD_NAMES = ("none", "floor", "vunet", "vunet-gonet", "depth", "oracle")  # the default grid
-SHIELD_CHOICES = (*SHIELD_NAMES, "vunet-t")  # vunet-t: scored by GONet-t (`train gonet-t`)
+SHIELD_NAMES = ("none", "floor", "vunet", "vunet-gonet", "depth", "oracle")  # every shield
 SCORER_OF = {"floor": tuple(sorted(FLOOR_WEIGHTS.values())), "vunet": ("vunet", "floornet"),
-             "vunet-gonet": ("vunet", "gonet"), "vunet-t": ("vunet", "gonet-t")}
+             "vunet-gonet": ("vunet", "gonet")}
 """The learned shields' shipped weights."""
 
 
@@ -278,7 +277,7 @@ def run_eval(cfg: EvalConfig, workers: int | None = 1, backend: str = "local",
     """
     bad = [(name, v) for name, values, valid in
            (("scenario", cfg.scenarios, SCENARIOS), ("driver", cfg.drivers, DRIVERS),
-            ("shield", cfg.shields, SHIELD_CHOICES)) for v in values if v not in valid]
+            ("shield", cfg.shields, SHIELD_NAMES)) for v in values if v not in valid]
     if bad:
         raise ValueError(f"unknown {bad[0][0]} {bad[0][1]!r}")
     threshold = fit_threshold(cfg) if "depth" in cfg.shields else {"threshold": float("nan")}
@@ -307,7 +306,7 @@ def run_eval(cfg: EvalConfig, workers: int | None = 1, backend: str = "local",
         results.append({"scenario": scenario, "driver": driver, "shield": shield,
                         **summarise(episodes, reference)})
     results.sort(key=lambda r: (list(SCENARIOS).index(r["scenario"]),
-                                DRIVERS.index(r["driver"]), SHIELD_CHOICES.index(r["shield"])))
+                                DRIVERS.index(r["driver"]), SHIELD_NAMES.index(r["shield"])))
     json_path = os.path.join(cfg.out, "results.json")
     write_json(json_path, {"config": asdict(cfg), "depth_threshold": threshold,
                                   "results": results})
