@@ -72,3 +72,30 @@ def test_onnxruntime_copies_match_torch_fp32(one_torch_thread):
     assert rt.on_runtime(temporal, ort) is temporal  # GONet-t stays on torch
     with pytest.raises(ValueError, match="uint8"):
         rt.on_runtime(gonet, ort).traversability(images.astype(np.float32))
+
+
+AMX = "flags\t\t: avx2 avx512f avx512_bf16 amx_bf16 amx_tile\n"
+
+
+def test_decisions_run_in_fp32_where_the_cpu_runs_bf16_unless_asked(monkeypatch):
+    """The shields' thresholds were chosen in fp32 and bf16 moves p by up to ~0.1: on a CPU
+    that runs bf16 natively the default is still fp32; bf16 only when asked for by name."""
+    import torch
+
+    from vunet_gym.shields import FloorShield
+
+    monkeypatch.setattr(cpu, "_cpuinfo", lambda: AMX)
+    monkeypatch.setattr(torch.ops.mkldnn, "_is_mkldnn_bf16_supported", lambda: True)
+    monkeypatch.delenv(rt.ENV_VAR, raising=False)
+    assert bf16_supported("cpu")  # the machine claims native bf16
+    assert rt.choose_runtime() == rt.choose_runtime("auto") == rt.Runtime("torch-fp32", "fp32")
+    assert learned_runtime()["precision"] == "fp32"
+    assert not GONet(width=4)._runner.bf16 and not FloorNet(width=4)._runner.bf16
+    import gymnasium as gym
+
+    shield = FloorShield(gym.make("vunet_gym/Static-v0", buildings=[3]))  # the shipped net
+    assert not shield.floornet._runner.bf16
+    shield.close()
+    monkeypatch.setenv(rt.ENV_VAR, "torch-bf16")
+    assert rt.choose_runtime() == rt.Runtime("torch-bf16", "bf16")
+    assert GONet(width=4, precision="auto")._runner.bf16  # "auto": bf16 where native, on request

@@ -50,9 +50,9 @@ SCORER_OF = {"floor": tuple(sorted(FLOOR_WEIGHTS.values())), "vunet": ("vunet", 
 
 def learned_runtime() -> dict[str, str]:
     """How the learned shields run their nets on this machine (what ``VUNetShield`` loads the
-    shipped weights on: ``vunet_gym.models.runtime.choose_runtime``): runtime, precision (bf16
-    only where the CPU runs it natively: it moves p by up to 0.11), torch's version and, when it
-    runs GONet / FloorNet, ONNX Runtime's."""
+    shipped weights on: ``vunet_gym.models.runtime.choose_runtime``): runtime, precision (fp32
+    unless bf16 is asked for: it moves p by up to 0.11), torch's version and, when it runs
+    GONet / FloorNet, ONNX Runtime's."""
     import torch
 
     from vunet_gym.models.runtime import choose_runtime

@@ -197,7 +197,7 @@ class _Pretrained(Generic[M]):
         path: str | Path | None = None,
         *,
         device: str | torch.device = "cpu",
-        precision: Precision = "auto",
+        precision: Precision = "fp32",
     ) -> Self:
         """Load safetensors weights and their JSON card (default: the shipped
         ``vunet_gym/weights/<vunet|gonet>.safetensors``); no network access."""
@@ -221,8 +221,10 @@ class VUNet(_Pretrained[VUNetModel]):
         width: channels of the first layer (``DEFAULT_WIDTH``; 64 = the paper).
         image_size: image side in px (128 = the paper).
         device: torch device for inference.
-        precision: "bf16" (autocast, bfloat16 weights), "fp32", or "auto" (bf16 where the
-            device runs it natively).
+        precision: "fp32" (the default: every shield threshold was chosen in float32),
+            "bf16" (autocast, bfloat16 weights: faster where the device runs it natively, but
+            p moves by up to ~0.1, validated for no shipped net and threshold), or "auto"
+            (bf16 where the device runs it natively, else fp32).
     """
 
     _name = "vunet"
@@ -234,7 +236,7 @@ class VUNet(_Pretrained[VUNetModel]):
         width: int = DEFAULT_WIDTH,
         image_size: int = 128,
         device: str | torch.device = "cpu",
-        precision: Precision = "auto",
+        precision: Precision = "fp32",
     ) -> None:
         if model is None:
             model = VUNetModel(SNet(width, image_size), DNet(width, image_size))
@@ -366,7 +368,7 @@ class GONet(_Pretrained[GONetModel]):
         image_size: int = 128,
         temporal: bool = False,
         device: str | torch.device = "cpu",
-        precision: Precision = "auto",
+        precision: Precision = "fp32",
     ) -> None:
         if model is None:
             model = GONetModel(width, image_size, temporal=temporal)
@@ -482,7 +484,7 @@ class FloorNet(_Pretrained[FloorNetModel]):
         width: int = FLOORNET_WIDTH,
         image_size: int = 128,
         device: str | torch.device = "cpu",
-        precision: Precision = "auto",
+        precision: Precision = "fp32",
     ) -> None:
         if model is None:
             model = FloorNetModel(width, image_size)

@@ -1,25 +1,27 @@
 """Which runtime runs the shields' nets on this machine, and which CPU that is.
 
-Runtimes, fastest first where each applies:
+Runtimes:
 
-- ``torch-bf16``: torch eager, BatchNorm folded, channels_last, bfloat16 weights under autocast
+- ``torch-fp32`` (the default on every CPU): torch eager, BatchNorm folded, channels_last,
+  float32. Every shield threshold (``p_min``, ``p_creep``) was chosen in float32.
+- ``torch-bf16``: the same with bfloat16 weights under autocast
   (:func:`vunet_gym.models.inference.for_inference`), where the CPU runs bfloat16 natively
-  (AVX512-BF16 or AMX): 2-4x float32 there; p moves by up to ~0.1 against float32.
+  (AVX512-BF16 or AMX): 2-4x float32 there, but p moves by up to ~0.1 against float32, which
+  can flip a decision at a threshold chosen in float32. No shipped net and threshold is
+  validated in bfloat16, so it runs only when asked for (``VUNET_GYM_RUNTIME=torch-bf16``).
 - ``onnxruntime``: GONet and FloorNet exported to ONNX and run by ONNX Runtime (the optional
-  ``fast`` extra); VUNet's rollout stays on torch (its SNet sizes its decoder batch from
-  ``twist.shape`` arithmetic, which the TorchScript exporter cannot trace).
-- ``torch-fp32``: the same torch copy in float32: the reference, and the fallback.
+  ``fast`` extra), float32; VUNet's rollout stays on torch (its SNet sizes its decoder batch
+  from ``twist.shape`` arithmetic, which the TorchScript exporter cannot trace). Only when
+  asked for (``VUNET_GYM_RUNTIME=onnxruntime``): on an AVX2-only AMD EPYC (2 shared cores,
+  128 px, medians of 12 interleaved calls, load average 3-5) it is no faster on one thread:
+  VUNet's 8 x 4 rollout 502 ms on torch (folded, channels_last) against 806 ms on ORT 1.32
+  (with SNet patched to export), GONet on 33 frames 149 / 139 ms, FloorNet 112 / 117 ms. On two
+  threads of those busy cores ORT comes out ahead (1587 / 1260, 715 / 318, 581 / 323 ms:
+  torch's OpenMP threads wait for each other), but both are far slower than on one thread:
+  there the remedy is one thread, not ORT. Asked for but not installed, ORT falls back to
+  ``torch-fp32`` with a warning.
 
-``choose_runtime`` takes ``torch-bf16`` where it runs natively, else ``torch-fp32``: ONNX Runtime
-is used only when asked for (``VUNET_GYM_RUNTIME=onnxruntime``), because on the AVX2-only AMD
-EPYC this was measured on (2 shared cores, 128 px, fp32, medians of 12 interleaved calls, load
-average 3-5) it was no faster on one thread: VUNet's 8 x 4 rollout 502 ms on torch (folded,
-channels_last) against 806 ms on ORT 1.32 (with SNet patched to export), GONet on 33 frames
-149 / 139 ms, FloorNet 112 / 117 ms. On two threads of those busy cores ORT came out ahead
-(1587 / 1260, 715 / 318, 581 / 323 ms: torch's OpenMP threads wait for each other) but both
-were far slower than on one thread: there the remedy is one thread, not ORT. ``vunet-gym bench
-shield`` prints a machine's own figures. Asked for but not installed, ORT falls back to
-``torch-fp32`` with a warning. int8 was not tried: float32 ORT did not pay.
+``vunet-gym bench shield`` prints a machine's own figures for the runtime it is given.
 """
 
 from __future__ import annotations
@@ -39,7 +41,8 @@ from vunet_gym.models.inference import bf16_supported, for_inference
 
 RUNTIMES = ("torch-bf16", "onnxruntime", "torch-fp32")
 ENV_VAR = "VUNET_GYM_RUNTIME"
-"""Environment variable that overrides the choice: "auto" (default) or one of ``RUNTIMES``."""
+"""Environment variable that overrides the choice: "auto" (default: ``torch-fp32``) or one of
+``RUNTIMES``."""
 OPSET = 17
 
 
@@ -62,24 +65,23 @@ def onnxruntime_available() -> bool:
 
 def choose_runtime(requested: str | None = None) -> Runtime:
     """The runtime to run the nets with (module docstring): ``requested`` (None = the
-    ``VUNET_GYM_RUNTIME`` environment variable, default "auto") if it runs here, else the
-    fallback (a warning says so). ValueError for an unknown name."""
+    ``VUNET_GYM_RUNTIME`` environment variable, default "auto" = ``torch-fp32`` on every CPU)
+    if it runs here, else ``torch-fp32`` (a warning says so). ValueError for an unknown name."""
     requested = requested or os.environ.get(ENV_VAR, "auto")
     if requested not in ("auto", *RUNTIMES):
         raise ValueError(f"runtime must be 'auto' or one of {RUNTIMES} (also via {ENV_VAR}), "
                          f"got {requested!r}")
-    bf16 = bf16_supported("cpu")
-    if requested == "onnxruntime" and onnxruntime_available():
-        return Runtime("onnxruntime", "fp32")
-    if requested == "torch-bf16" and not bf16:
-        warnings.warn("torch-bf16 asked for, but this CPU has no native bfloat16: torch-fp32",
-                      stacklevel=2)
     if requested == "onnxruntime":
+        if onnxruntime_available():
+            return Runtime("onnxruntime", "fp32")
         warnings.warn("onnxruntime asked for, but it is not installed (pip install -e "
                       "\".[fast]\"): torch-fp32", stacklevel=2)
-    if requested == "torch-fp32" or not bf16:
-        return Runtime("torch-fp32", "fp32")
-    return Runtime("torch-bf16", "bf16")
+    if requested == "torch-bf16":
+        if bf16_supported("cpu"):
+            return Runtime("torch-bf16", "bf16")
+        warnings.warn("torch-bf16 asked for, but this CPU has no native bfloat16: torch-fp32",
+                      stacklevel=2)
+    return Runtime("torch-fp32", "fp32")
 
 
 class OnnxNet:
