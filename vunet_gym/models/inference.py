@@ -3,11 +3,11 @@ optionally bfloat16 weights (run them under ``torch.autocast(device, torch.bfloa
 
 On 2 CPU cores with AMX (native bfloat16) this is 2-4 times faster than float32 eager (see
 ``vunet_gym.models.pretrained.DEFAULT_WIDTH``); the shields still decide in float32 unless
-bfloat16 is asked for (``vunet_gym.models.runtime``). Numerics against float32 (width 8, SNet trained briefly): one
-VUNet step differs by 0.005 mean / 0.07 max in [-1, 1] units (about 0.6 / 9 uint8 levels, the
-max at sharp edges, where a sampling point moves by a fraction of a pixel), four rolled-out steps
-by 0.008 / 0.19; GONet's features by at most 2% of their range. Folding alone (float32) changes
-outputs by < 1e-4."""
+bfloat16 is asked for (``vunet_gym.models.runtime``). Numerics against float32 (width 8, SNet
+trained briefly): one VUNet step differs by 0.005 mean / 0.07 max in [-1, 1] units (about 0.6 /
+9 uint8 levels, the max at sharp edges, where a sampling point moves by a fraction of a pixel),
+four rolled-out steps by 0.008 / 0.19; GONet's features by at most 2% of their range. Folding
+alone (float32) changes outputs by < 1e-4."""
 
 from __future__ import annotations
 
