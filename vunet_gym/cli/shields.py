@@ -230,13 +230,21 @@ def add_shield_commands(sub: argparse._SubParsersAction) -> None:
                     "TensorBoard (default: 0, only at the end)")
     rl.set_defaults(func=_train_rl)
 
+    from vunet_gym.apps.teleop import DEFAULT_SHIELD, V_FORWARD, V_REVERSE, W_TURN
+    from vunet_gym.shields.floor_shield import FLOOR_P_MIN
+    from vunet_gym.shields.registry import PAPER_P_MIN
+
     tp = sub.add_parser(
         "teleop", help="drive with the keyboard, shield in the loop (needs pygame and a display)",
-        description="Arrow keys: up = 0.5 m/s forward, down = 0.15 m/s reverse, left/right = "
-        "turn at 0.8 rad/s; space stops, r resets, q or Esc quits.")
+        description=f"Arrow keys: up = {V_FORWARD} m/s forward, down = {V_REVERSE} m/s reverse "
+        f"(the fastest a shield passes: the camera looks ahead only), left/right = turn at "
+        f"{W_TURN} rad/s; space stops, r resets, q or Esc quits. The shield runs at its own "
+        f"p_min (floor: {FLOOR_P_MIN['multipath']} in multi-path, "
+        f"{FLOOR_P_MIN['early_warning']} in early warning; the others: {PAPER_P_MIN}).")
     tp.add_argument("--scenario", choices=tuple(SCENARIOS), default="Crossing",
                     help="environment (default: Crossing)")
-    tp.add_argument("--shield", choices=SHIELD_NAMES, default="vunet", help="(default: vunet)")
+    tp.add_argument("--shield", choices=SHIELD_NAMES, default=DEFAULT_SHIELD,
+                    help=f"shield in the loop, or none (default: {DEFAULT_SHIELD})")
     tp.add_argument("--mode", choices=("multipath", "early_warning"), default="multipath",
                     help="shield mode (default: multipath)")
     tp.add_argument("--seed", type=int, default=0, help="episode seed (default: 0)")
