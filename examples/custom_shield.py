@@ -5,7 +5,8 @@
 one-frame FloorNet) as if nothing in the scene moved: each candidate command, held for the
 horizon, is scored period by period by the lowest floor probability under the floor the robot
 would sweep. The shipped ``FloorShield`` does the same on maps that also predict where people
-will be; swap in your own estimator where ``self.floornet`` is called.
+will be; swap in your own estimator where ``self.floornet`` is called. The same class then runs
+over a Stable-Baselines3 vector env under ``VecShield``.
 
     python examples/custom_shield.py --steps 40
 """
@@ -16,9 +17,11 @@ import argparse
 
 import gymnasium as gym
 import numpy as np
+from stable_baselines3.common.vec_env import DummyVecEnv
 
 import vunet_gym  # noqa: F401  (registers the vunet_gym/... env ids)
 from vunet_gym import FloorNet
+from vunet_gym.shields import VecShield
 from vunet_gym.shields.base import Entry, Shield
 from vunet_gym.shields.floor_shield import path_probabilities
 
@@ -38,6 +41,7 @@ class StaticFloorShield(Shield):
         super().__init__(env, mode, p_min=p_min, **kwargs)
         self.floornet = FloorNet.from_pretrained()  # shipped weights, no network access
         self._check_observations(env.observation_space)  # refuse an env without the image
+        self._check_predictor("floornet")  # score once on a blank frame: fail here, not as stops
 
     def observation_needs(self) -> dict[str, Entry]:
         """The observation entries ``_probabilities`` reads."""
@@ -77,6 +81,20 @@ def main() -> None:
     print(f"StaticFloorShield: {drive(shielded, args.steps, args.seed)}")
     plain.close()
     shielded.close()
+
+    # the same class over a vector env: one decider per sub-env, each sub-env a plain env
+    venv = VecShield(DummyVecEnv([lambda: gym.make("vunet_gym/Static-v0")] * 2),
+                     StaticFloorShield)
+    venv.seed(args.seed)
+    venv.reset()
+    changed = hits = 0
+    for _ in range(args.steps):
+        _, _, _, infos = venv.step(np.tile(np.float32([0.5, 0.0]), (2, 1)))
+        changed += sum(bool(i["shield"]["intervened"]) for i in infos)
+        hits += sum(bool(i["collision"] or i["fall"]) for i in infos)
+    venv.close()
+    print(f"VecShield(StaticFloorShield), 2 envs: {2 * args.steps} steps, {changed} commands "
+          f"changed, {hits} collisions or falls")
 
 
 if __name__ == "__main__":

@@ -63,8 +63,10 @@ def test_custom_shield_stops_the_charge_that_hits_unshielded():
     plain = re.search(r"no shield: (\d+) periods driven, 0 commands changed, a collision", out)
     mine = re.search(r"StaticFloorShield: 40 periods driven, (\d+) commands changed, "
                      r"no collision", out)
-    assert plain and mine, out
-    assert int(plain[1]) < 40 and int(mine[1]) > 0
+    vec = re.search(r"VecShield\(StaticFloorShield\), 2 envs: 80 steps, (\d+) commands changed, "
+                    r"0 collisions or falls", out)  # a user's own shield, batched over sub-envs
+    assert plain and mine and vec, out
+    assert int(plain[1]) < 40 and int(mine[1]) > 0 and int(vec[1]) > 0
 
 
 def test_generate_data_writes_reads_and_resumes(tmp_path):
