@@ -88,3 +88,24 @@ def test_pictures_do_not_depend_on_the_physics():
 def test_unknown_physics_is_refused():
     with pytest.raises(ValueError, match="physics must be one of"):
         StaticEnv(physics="bullet")
+
+
+def test_a_step_renders_each_needed_face_once(monkeypatch):
+    """One atlas render per step: the previous image is the last step's, never re-rendered, and
+    the floor label comes from the same face renders."""
+    import pybullet
+
+    env = PedestriansEnv(buildings=[3], floor_labels=True)
+    try:
+        env.reset(seed=1)
+        faces = len(env.camera._plan(("fisheye", "fisheye_range"))[0].renders)
+        calls = []
+        real = pybullet.getCameraImage
+        monkeypatch.setattr(pybullet, "getCameraImage", lambda *a, **k: calls.append(1) or
+                            real(*a, **k))
+        before = env._frame["fisheye"]
+        obs, *_ = env.step(np.array([0.2, 0.0], np.float32))
+        assert len(calls) == faces <= 5  # no back face: the 190-degree lens never samples it
+        np.testing.assert_array_equal(obs["prev_image"], before)
+    finally:
+        env.close()

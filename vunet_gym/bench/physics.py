@@ -21,6 +21,7 @@ import numpy as np
 from tqdm import tqdm
 
 from vunet_gym.envs.building import DROP
+from vunet_gym.envs.constants import ROBOT_RADIUS
 from vunet_gym.envs.drivers import make_driver
 from vunet_gym.envs.kinematics import BoxContacts, KinematicTurtlebot
 from vunet_gym.envs.world_env import CrossingEnv, PedestriansEnv, StaticEnv
@@ -44,6 +45,7 @@ class Agreement:
     events_dynamic: int = 0
     pose_errors_m: list[float] | None = None
     yaw_errors_rad: list[float] | None = None
+    missed_gaps_m: list[float] | None = None  # dynamic-only collisions: the kinematic disc's gap
 
     def summary(self) -> dict[str, float]:
         """The figures a person reads: agreement rates, pose errors (metres, degrees)."""
@@ -64,6 +66,7 @@ class Agreement:
             "pose_error_p99_m": float(np.quantile(pos, .99)),
             "pose_error_max_m": float(pos.max()),
             "yaw_error_p99_deg": float(np.degrees(np.quantile(yaw, .99))),
+            "missed_gap_max_m": max(self.missed_gaps_m, default=0.0),
         }
 
 
@@ -89,9 +92,12 @@ def _record(world: type, building: int, style: str, steps: int, seed: int,
             action = np.asarray(driver(env), np.float64)
             twin.set_state((env.pose, robot.rim_speeds(), np.zeros(2)))
             twin.set_twist(*env._check_action(action))
+            gap = float(twin.contacts.gaps(twin.path()[0][:, :2], ROBOT_RADIUS).min(initial=1.0))
             kin_hit = twin.advance()
             _, _, terminated, truncated, info = env.step(action)
             _compare(agree, env, hits[-1], kin_hit, twin.pose())
+            if hits[-1] and not kin_hit:
+                agree.missed_gaps_m.append(gap)
             if terminated or truncated:
                 break
         return _end(info)
@@ -133,7 +139,7 @@ def physics_agreement(buildings: int = 30, steps: int = 100, first_building: int
     """Compare the physics on ``buildings`` buildings (seeds ``first_building`` ...), each
     driven by every style of ``STYLES`` for up to ``steps`` periods, the scenario cycling over
     Static / Pedestrians / Crossing. Returns :meth:`Agreement.summary`."""
-    agree = Agreement(pose_errors_m=[], yaw_errors_rad=[])
+    agree = Agreement(pose_errors_m=[], yaw_errors_rad=[], missed_gaps_m=[])
     jobs = [(WORLDS[i % len(WORLDS)], first_building + i, style)
             for i in range(buildings) for style in STYLES]
     for world, building, style in tqdm(jobs, desc="physics", disable=not progress):
@@ -152,7 +158,8 @@ def format_agreement(r: dict[str, float]) -> str:
             f"(target >= 99 %)\n"
             f"  collision periods  {r['collision_periods']}: both {r['collisions_both']}, "
             f"dynamic only {r['collisions_dynamic_only']}, kinematic only "
-            f"{r['collisions_kinematic_only']}\n"
+            f"{r['collisions_kinematic_only']} (the dynamic-only contacts: kinematic gaps up to "
+            f"{1000 * r['missed_gap_max_m']:.1f} mm)\n"
             f"  fall periods  both {r['falls_both']}, differ {r['falls_differ']}\n"
             f"  pose after a period  mean {1000 * r['pose_error_mean_m']:.1f} mm, "
             f"p99 {1000 * r['pose_error_p99_m']:.1f} mm, max {1000 * r['pose_error_max_m']:.1f} "
