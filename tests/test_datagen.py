@@ -156,8 +156,8 @@ def test_sigkill_mid_run_then_resume(tmp_path):
     assert 1 <= len(done) < 5, "the kill should land part-way"
     subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     names = sorted(os.listdir(folder))
-    assert names == [f"gs2_{i:05d}.h5" for i in range(5)]
-    for n in names:
+    assert names == [".lock"] + [f"gs2_{i:05d}.h5" for i in range(5)]  # no temporary file left
+    for n in names[1:]:
         assert read_episode_attrs(os.path.join(folder, n))["frames"] > 0
 
 

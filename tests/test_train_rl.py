@@ -9,9 +9,9 @@ import pytest
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import vunet_gym  # noqa: F401  (registers the ids)
+from vunet_gym.files import FolderInUse, locked_folder
 from vunet_gym.training.rl import (
     RLConfig,
-    claim_run,
     make_rl_env,
     make_task_env,
     run_name,
@@ -117,10 +117,8 @@ def test_a_run_folder_takes_one_process_and_one_config(tmp_path):
     cfg = RLConfig(shield="none", mode="early_warning", steps=64, out=str(tmp_path), **TINY)
     run = tmp_path / run_name(cfg)
     run.mkdir()
-    lock = claim_run(str(run))
-    with pytest.raises(RuntimeError, match="another train-rl process"):
+    with locked_folder(run), pytest.raises(FolderInUse, match="in use by another process"):
         train_rl(cfg, progress=False)
-    lock.close()
     other = RLConfig(**{**cfg.__dict__, "p_min": 0.7})  # killed before its first checkpoint
     (run / "config.json").write_text(json.dumps(asdict(other)))
     train_rl(cfg, progress=False)
@@ -128,7 +126,8 @@ def test_a_run_folder_takes_one_process_and_one_config(tmp_path):
     with pytest.raises(ValueError, match=r"mode='early_warning' \(now 'multipath'\)"):
         train_rl(RLConfig(**{**cfg.__dict__, "mode": "multipath"}), progress=False)
     assert json.loads((run / "config.json").read_text())["mode"] == "early_warning"
-    claim_run(str(run)).close()  # the lock went with the refused call
+    with locked_folder(run):  # the lock went with the refused call
+        pass
     longer = train_rl(RLConfig(**{**cfg.__dict__, "steps": 128}), progress=False)  # resumable
     assert longer["timesteps"] == 128
 

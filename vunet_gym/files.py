@@ -1,4 +1,5 @@
-"""Files the project writes: one atomic-write helper for all of them, and the per-user cache.
+"""Files the project writes: one atomic-write helper for all of them, one lock for the output
+folders of long jobs, and the per-user cache.
 
 Every file is written to a unique temporary name beside its destination (so concurrent writers
 never share a temp file), flushed and fsync'ed, renamed onto the destination, and the folder is
@@ -7,6 +8,12 @@ power cut after the rename keeps the new one. Temporary names are ``.<name>.<ran
 (the destination's extension last, for writers that pick a format by it: cv2, SB3);
 :func:`remove_stale_temps` deletes those a killed run left behind.
 
+An output folder (``eval-shield --out``, ``generate``'s ``OUT/KIND``, ``train``'s ``RUNS/NAME``,
+a ``train-rl`` run) is written by one process at a time: :func:`locked_folder` holds an
+exclusive ``flock`` on ``folder/.lock`` for the job, so a second run into the same folder fails at
+once instead of interleaving its files with the first's (and deleting its temporary files). The
+lock goes with its process: a killed run leaves none behind.
+
 The cache (generated textures, the patched humanoid URDF) is a per-user folder, never a shared
 ``/tmp`` path: ``$VUNET_GYM_CACHE``, else ``$XDG_CACHE_HOME/vunet-gym``, else
 ``~/.cache/vunet-gym``, created with mode 0700. Readers verify what they read from it.
@@ -14,6 +21,7 @@ The cache (generated textures, the patched humanoid URDF) is a per-user folder, 
 
 from __future__ import annotations
 
+import fcntl
 import json
 import os
 import secrets
@@ -90,6 +98,29 @@ def write_text(path: str | os.PathLike[str], text: str) -> None:
 def write_json(path: str | os.PathLike[str], obj: Any, indent: int = 1) -> None:
     """Write ``obj`` as JSON to ``path`` atomically."""
     write_text(path, json.dumps(obj, indent=indent) + "\n")
+
+
+class FolderInUse(RuntimeError):
+    """Another process holds an output folder's lock (:func:`locked_folder`)."""
+
+
+LOCK_FILE = ".lock"
+
+
+@contextmanager
+def locked_folder(folder: str | os.PathLike[str]) -> Iterator[Path]:
+    """Create ``folder`` if needed and hold its lock (``folder/.lock``, module docstring) for
+    the block; :class:`FolderInUse` at once if another process holds it."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    with open(folder / LOCK_FILE, "w") as lock:
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise FolderInUse(f"{folder} is in use by another process (it holds "
+                              f"{folder / LOCK_FILE}): let that run finish, or write into "
+                              f"another folder") from None
+        yield folder
 
 
 def is_temp(name: str) -> bool:

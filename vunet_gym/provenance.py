@@ -41,6 +41,17 @@ def git_commit() -> str:
         return "unknown"
 
 
+def source_checkout(package: Path | None = None) -> Path | None:
+    """The source checkout the package ``package`` (default: this vunet_gym's folder) runs from
+    (an editable install or the repository itself): its parent, if that holds the project's
+    pyproject.toml; None for an installed package (e.g. from a wheel, in site-packages)."""
+    root = (_PACKAGE if package is None else Path(package)).parent
+    try:
+        return root if 'name = "vunet-gym"' in (root / "pyproject.toml").read_text() else None
+    except OSError:
+        return None
+
+
 def shipped_weights(stem: str) -> Path:
     """The shipped weights file ``vunet_gym/weights/<stem>.safetensors`` (e.g. "gonet-t")."""
     return WEIGHTS_DIR / f"{stem}.safetensors"

@@ -236,8 +236,9 @@ def build_parser() -> argparse.ArgumentParser:
                        help="where the weights are saved, and where dnet / gonet-t find the "
                        "snet / gonet they build on (default: RUNS/weights)")
     train.add_argument("--publish", action="store_true",
-                       help="save into the package's shipped weights folder instead, replacing "
-                       f"the shipped file ({WEIGHTS_DIR})")
+                       help="save into the source checkout's shipped weights folder instead, "
+                       f"replacing the shipped file ({WEIGHTS_DIR}); refused where vunet_gym "
+                       "is an installed package, not a source checkout (give --weights-dir)")
     train.add_argument("--restart", action="store_true",
                        help="start afresh instead of resuming RUNS/NAME's checkpoints (a resume "
                        "with other settings is refused and names them)")
@@ -345,12 +346,15 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run the command line; a bad argument or setting (ValueError, FileNotFoundError) prints
-    one line naming it and returns 2."""
+    """Run the command line; a bad argument or setting (ValueError, FileNotFoundError) or an
+    output folder another run holds (``files.FolderInUse``) prints one line naming it and
+    returns 2."""
+    from vunet_gym.files import FolderInUse
+
     args = build_parser().parse_args(argv)
     try:
         args.func(args)
-    except (ValueError, FileNotFoundError) as err:
+    except (ValueError, FileNotFoundError, FolderInUse) as err:
         print(f"vunet-gym {args.command}: error: {err}", file=sys.stderr)
         return 2
     return 0

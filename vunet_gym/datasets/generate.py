@@ -54,7 +54,7 @@ from tqdm import tqdm
 from vunet_gym.backends import make_backend, require_dir
 from vunet_gym.datasets.splits import KINDS, SPLITS, building_splits
 from vunet_gym.envs.constants import ROBOT_RADIUS
-from vunet_gym.files import atomic_path, is_temp, remove_stale_temps, write_json
+from vunet_gym.files import atomic_path, is_temp, locked_folder, remove_stale_temps, write_json
 
 _ENV = {"gs2": "Static", "gs3": "Pedestrians", "gs3-moving": "Pedestrians", "ped": "Crossing",
         "close": "Static", "doorway": "Static"}
@@ -306,15 +306,22 @@ def generate(cfg: GenConfig, workers: int | None = 1, progress: bool = True,
     are skipped (resume); unreadable ones are regenerated, and with ``cfg.depth`` so are files
     without depth (the same seed gives the same frames, so this adds depth to an existing data
     set). Files made with other ``run_settings`` (steps, building pool) raise ValueError naming
-    them, unless ``overwrite`` regenerates them.
+    them, unless ``overwrite`` regenerates them. One process at a time writes ``cfg.out/KIND``
+    (:func:`vunet_gym.files.locked_folder`).
     """
     bad = set(splits) - set(SPLITS)
     if bad or not splits:
         raise ValueError(f"splits must be a non-empty subset of {SPLITS}, got {splits}")
+    with locked_folder(os.path.join(cfg.out, cfg.kind)):
+        return _generate(cfg, workers, progress, splits, overwrite, backend, address)
+
+
+def _generate(cfg: GenConfig, workers: int | None, progress: bool, splits: tuple[str, ...],
+              overwrite: bool, backend: str, address: str | None) -> dict:
+    """The body of :func:`generate` on the kind's folder it has locked."""
     building_split = building_splits(cfg.seed, cfg.buildings)
     pool = sorted(building_split)
     folder = os.path.join(cfg.out, cfg.kind)
-    os.makedirs(folder, exist_ok=True)
     remove_stale_temps(folder)  # half-written files of a killed run
     todo, wanted, other = [], 0, []
     for i in range(cfg.episodes):

@@ -37,7 +37,7 @@ from vunet_gym.envs.drivers import make_driver
 from vunet_gym.envs.registration import SCENARIOS
 from vunet_gym.evaluation.report import plot_results, results_markdown
 from vunet_gym.evaluation.shield_metrics import summarise
-from vunet_gym.files import write_json, write_text
+from vunet_gym.files import locked_folder, write_json, write_text
 from vunet_gym.provenance import shipped_weights_digest, source_digest
 from vunet_gym.shields.floor_shield import FLOOR_WEIGHTS
 from vunet_gym.shields.registry import default_p_min, make_shielded_env
@@ -272,6 +272,8 @@ def run_eval(cfg: EvalConfig, workers: int | None = 1, backend: str = "local",
     ``address``), writing their files under ``cfg.out``; the backend is not in a cell's key, so
     cells are reused across backends.
 
+    One process at a time writes ``cfg.out`` (:func:`vunet_gym.files.locked_folder`).
+
     Returns ``{"results": [cell summaries], "depth_threshold": {...}, "markdown": path,
     "json": path, "plot": path}``.
     """
@@ -280,6 +282,13 @@ def run_eval(cfg: EvalConfig, workers: int | None = 1, backend: str = "local",
             ("shield", cfg.shields, SHIELD_NAMES)) for v in values if v not in valid]
     if bad:
         raise ValueError(f"unknown {bad[0][0]} {bad[0][1]!r}")
+    with locked_folder(cfg.out):
+        return _run_eval(cfg, workers, backend, address)
+
+
+def _run_eval(cfg: EvalConfig, workers: int | None, backend: str,
+              address: str | None) -> dict[str, Any]:
+    """The body of :func:`run_eval` on the output folder it has locked."""
     threshold = fit_threshold(cfg) if "depth" in cfg.shields else {"threshold": float("nan")}
     shields = ("none", *[s for s in cfg.shields if s != "none"])  # the reference runs first
     cells = [(s, d, sh) for s in cfg.scenarios for d in cfg.drivers for sh in shields]

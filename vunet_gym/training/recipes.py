@@ -1,9 +1,11 @@
 """``vunet-gym train NAME``: train a model on the generated data sets and ship its weights.
 
-Names (every model is saved as a ``VUNet`` or ``GONet`` safetensors file plus JSON card in the
-weights folder: by default ``RUNS/weights/``, beside the run's checkpoints; ``publish=True``
-(``--publish``) writes the package's shipped ``vunet_gym/weights/`` instead, the only way to
-replace them). DNet and GONet-t read the SNet and GONet they build on from the same folder.
+Names (every model is saved as a ``VUNet``, ``GONet`` or ``FloorNet`` safetensors file plus
+JSON card in the weights folder: by default ``RUNS/weights/``, beside the run's checkpoints;
+``publish=True`` (``--publish``) writes the source checkout's ``vunet_gym/weights/`` instead,
+the shipped weights, and is refused where vunet_gym runs from an installed package rather than
+a source checkout). DNet and GONet-t read the SNet and GONet they build on from the same
+folder. One process at a time trains into ``RUNS/NAME`` (:func:`vunet_gym.files.locked_folder`).
 
 - SNet family, trained on ``gs2`` pairs (robot moving in static buildings): ``snet`` (ED+S, the
   paper's SNet) and the Table II baselines ``ed``, ``ed+gan``, ``unet``, ``unet+gan``, ``unet+s``;
@@ -31,10 +33,13 @@ replace them). DNet and GONet-t read the SNet and GONet they build on from the s
   with the floor near the robot weighted up (``FUTURE_FLOOR_NEAR_WEIGHT``).
   ``floornet-future-wide``: the same recipe at ``FLOORNET_WIDE_WIDTH`` channels, saved as
   ``floornet-future-wide.safetensors`` (the floor shield's multi-path net).
-- ``gonet-t``: GONet-t, the LSTM classifier alone on the trained ``gonet``'s generator, inverse
-  generator and discriminator (the authors' GONet-t shares them), on windows of
-  ``GONET_T_WINDOW`` consecutive frames (every ``LABELLED_STRIDE``-th start, balanced on the
-  window's last frame), scored on every frame of each window from a fresh LSTM state.
+- ``gonet-t``: GONet-t (an option; no GONet-t weights ship), the LSTM classifier alone on the
+  trained ``gonet``'s generator, inverse generator and discriminator (the authors' GONet-t
+  shares them), on windows of ``GONET_T_WINDOW`` consecutive frames (every
+  ``LABELLED_STRIDE``-th start, balanced on the window's last frame), scored on every frame of
+  each window from a fresh LSTM state. ``vunet-gym evaluate`` scores it when
+  ``gonet-t.safetensors`` is in its weights folder, and ``VUNetShield(env,
+  gonet=GONet.from_pretrained(path))`` decides with it.
 """
 
 from __future__ import annotations
@@ -42,6 +47,7 @@ from __future__ import annotations
 import hashlib
 import json
 import time
+from contextlib import nullcontext
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -58,7 +64,7 @@ from vunet_gym.datasets.readers import (
     episode_files,
     load_episode,
 )
-from vunet_gym.files import atomic_path
+from vunet_gym.files import atomic_path, locked_folder
 from vunet_gym.models import (
     SNET_VARIANTS,
     FloorNetModel,
@@ -77,7 +83,13 @@ from vunet_gym.models.pretrained import (
     GONet,
     VUNet,
 )
-from vunet_gym.provenance import WEIGHTS_DIR, git_commit, shipped_weights, weights_digest
+from vunet_gym.provenance import (
+    WEIGHTS_DIR,
+    git_commit,
+    shipped_weights,
+    source_checkout,
+    weights_digest,
+)
 from vunet_gym.training import distributed
 from vunet_gym.training.loops import (
     EDGES,
@@ -200,9 +212,18 @@ def _save(wrapper: VUNet | GONet | FloorNet, path: Path, card: dict[str, Any]) -
 
 
 def default_weights_dir(runs: str | Path, publish: bool = False) -> Path:
-    """Where ``vunet-gym train`` saves weights: ``RUNS/weights``, or the shipped folder when
-    ``publish``."""
-    return WEIGHTS_DIR if publish else Path(runs) / "weights"
+    """Where ``vunet-gym train`` saves weights: ``RUNS/weights``, or with ``publish`` the source
+    checkout's ``vunet_gym/weights`` (the shipped ones); ValueError for ``publish`` where
+    vunet_gym is an installed package, not a source checkout (its folder is not the source's)."""
+    if not publish:
+        return Path(runs) / "weights"
+    checkout = source_checkout()
+    if checkout is None:
+        raise ValueError(f"--publish writes into a source checkout's vunet_gym/weights, but "
+                         f"this vunet_gym is an installed package ({WEIGHTS_DIR.parent}), not a "
+                         f"source checkout: run from a clone of the repository (pip install "
+                         f"-e .), or pass --weights-dir DIR and load the weights from there")
+    return checkout / "vunet_gym" / "weights"
 
 
 def _base_weights(name: str, weights_dir: Path, needed_by: str) -> Path:
@@ -272,121 +293,124 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
     if edges == "people" and (name not in FUTURE_FLOORNETS or not edge_weight):
         raise ValueError(f"edges='people' applies to {', '.join(FUTURE_FLOORNETS)} with an "
                          f"edge_weight > 0, not to {name!r} with edge_weight {edge_weight}")
-    if width is None:
-        width = WIDTHS.get(name, DEFAULT_WIDTH)
-    torch.manual_seed(seed)
     out_dir = Path(runs) / name
-    device = distributed.device()
-    bf16 = bf16_supported(device) if bf16 is None else bf16
-    common = dict(out_dir=out_dir, epochs=epochs, batch_size=batch_size, lr=lr, seed=seed,
-                  bf16=bf16, max_steps_per_epoch=max_steps_per_epoch, progress=progress,
-                  resume=not restart, device=device)
-    identity = {"name": name, "data": str(Path(data).resolve()), "width": width}
-    if full_res:
-        identity["full_res"] = True
-    if people_head:
-        identity["people_head"] = True
-    if extra_kinds:
-        identity["extra_kinds"] = sorted(extra_kinds)
-    if init_from is not None:
-        init_from = Path(init_from)
-        if not init_from.is_file():
-            raise FileNotFoundError(f"init_from: no weights file {init_from}")
-        identity["init_from"] = weights_digest(init_from)
-    path = weights_file(name, weights_dir)
-    if name in SNET_FAMILY:
-        kinds = ["gs2"]
-        train, val = (WindowDataset(data, kinds, s, length=2) for s in ("train", "val"))
-        variant = SNET_VARIANTS[SNET_FAMILY[name]]
-        snet = variant.build(width=width)
-        config = SNetTrainConfig(**common, gan_weight=0.01 if variant.gan else 0.0,
-                                 identity=identity | {"kinds": kinds, "windows": len(train)})
-        results = {"snet": train_snet(snet, train, val, config)}
-        card = _card(name, data, kinds, results, config, len(train))
-        _save(VUNet(VUNetModel(snet, None)), path, card)
-    elif name == "floornet":
-        vunet_file = weights_file("dnet", weights_dir)
-        vunet_file = vunet_file if vunet_file.is_file() else shipped_weights("vunet")
-        vunet = VUNet.from_pretrained(vunet_file, precision="fp32")
-        kinds = sorted(FLOOR_KINDS)
-        train, val = (ConcatDataset(
-            [FloorFrames.from_episodes(data, k, s, stride) for k, stride in FLOOR_KINDS.items()]
-            + [_cached_futures(out_dir, vunet, vunet_file, data, s, progress)])
-            for s in ("train", "val"))
-        model = FloorNetModel(width, 128, full_res=full_res)
-        config = FloorNetTrainConfig(**common, transplant=transplant, edge_weight=edge_weight,
-                                     footprint_weight=footprint_weight,
-                                     identity=identity | {
-            "kinds": kinds, "frames": len(train), "vunet": weights_digest(vunet_file)})
-        results = {"floornet": train_floornet(model, train, val, config)}
-        card = _card(name, data, kinds, results, config, len(train))
-        card["vunet"] = {"file": vunet_file.name, "sha256": weights_digest(vunet_file)}
-        _save(FloorNet(model), path, card)
-    elif name in FUTURE_FLOORNETS:
-        strides = {"train": FUTURE_FLOOR_KINDS | dict.fromkeys(extra_kinds, 1),
-                   "val": FUTURE_FLOOR_KINDS}
-        kinds = sorted(strides["train"])
-        train, val = (ConcatDataset([FutureFloor.from_episodes(
-            data, k, s, FUTURE_STEPS + 1, stride,
-            people=(edges == "people" or people_head) and s == "train")
-            for k, stride in strides[s].items()]) for s in ("train", "val"))
-        model = FloorNetModel(width, 128, frames=2, steps=FUTURE_STEPS + 1, full_res=full_res,
-                              people=people_head)
+    # one run per RUNS/NAME; under torchrun the main process holds the lock for all ranks
+    with locked_folder(out_dir) if distributed.is_main() else nullcontext():
+        if width is None:
+            width = WIDTHS.get(name, DEFAULT_WIDTH)
+        torch.manual_seed(seed)
+        device = distributed.device()
+        bf16 = bf16_supported(device) if bf16 is None else bf16
+        common = dict(out_dir=out_dir, epochs=epochs, batch_size=batch_size, lr=lr, seed=seed,
+                      bf16=bf16, max_steps_per_epoch=max_steps_per_epoch, progress=progress,
+                      resume=not restart, device=device)
+        identity = {"name": name, "data": str(Path(data).resolve()), "width": width}
+        if full_res:
+            identity["full_res"] = True
+        if people_head:
+            identity["people_head"] = True
+        if extra_kinds:
+            identity["extra_kinds"] = sorted(extra_kinds)
         if init_from is not None:
-            model.start_from(FloorNet.from_pretrained(init_from, precision="fp32").model)
-        config = FloorNetTrainConfig(**common, near_weight=FUTURE_FLOOR_NEAR_WEIGHT,
-                                     transplant=transplant, edge_weight=edge_weight, edges=edges,
-                                     footprint_weight=footprint_weight,
-                                     identity=identity | {"kinds": kinds, "frames": len(train)})
-        results = {"floornet": train_floornet(model, train, val, config)}
-        card = _card(name, data, kinds, results, config, len(train))
-        if init_from is not None:
-            card["init_from"] = {"file": init_from.name, "sha256": identity["init_from"]}
-        _save(FloorNet(model), path, card)
-    elif name in DNET_FAMILY:
-        kinds = ["gs3"]
-        snet_file = _base_weights("snet", weights_dir, name)
-        snet = VUNet.from_pretrained(snet_file).model.snet
-        train, val = (WindowDataset(data, kinds, s, length=3) for s in ("train", "val"))
-        dnet = build_dnet_variant(DNET_FAMILY[name], width=width)
-        config = DNetTrainConfig(**common, identity=identity | {
-            "kinds": kinds, "windows": len(train), "snet": weights_digest(snet_file)})
-        results = {"dnet": train_dnet(dnet, snet, train, val, config)}
-        card = _card(name, data, kinds, results, config, len(train))
-        _save(VUNet(VUNetModel(snet, dnet)), path, card)
-    else:
-        kinds = ["gs2", "gs3"]
-        length = GONET_T_WINDOW if name == "gonet-t" else 1
-        labelled, labelled_val = (_balanced(WindowDataset(data, kinds, s, length=length,
-                                                          stride=stride), seed)
-                                  for s, stride in (("train", LABELLED_STRIDE), ("val", 1)))
-        # the classifier sees a smaller set: many more (early-stopped) epochs, at the paper's lr
-        # (at 1e-3 its sigmoid saturates at p = 1 on these unnormalised features); about
-        # batch_size frames a step for GONet-t too
-        config = GONetTrainConfig(**(common | {"epochs": CLASSIFIER_EPOCHS * epochs,
-                                               "batch_size": max(1, batch_size // length)}),
-                                  gan_epochs=epochs if gan_epochs is None else gan_epochs,
-                                  invg_epochs=epochs, classifier_lr=1e-4, patience=10,
-                                  identity=identity | {"kinds": kinds,
-                                                       "labelled": len(labelled)})
-        if name == "gonet-t":
-            base_file = _base_weights("gonet", weights_dir, name)
-            config.identity["gonet"] = weights_digest(base_file)
-            base = GONet.from_pretrained(base_file).model
-            model = GONetModel(**(base.config | {"temporal": True}))
-            shared = {k: v for k, v in base.state_dict().items()
-                      if not k.startswith("classifier.")}
-            model.load_state_dict(shared, strict=False)
-            results = {"gonet_classifier": train_gonet_classifier(model, labelled, labelled_val,
-                                                                  config)}
-            train_items = len(labelled)
+            init_from = Path(init_from)
+            if not init_from.is_file():
+                raise FileNotFoundError(f"init_from: no weights file {init_from}")
+            identity["init_from"] = weights_digest(init_from)
+        path = weights_file(name, weights_dir)
+        if name in SNET_FAMILY:
+            kinds = ["gs2"]
+            train, val = (WindowDataset(data, kinds, s, length=2) for s in ("train", "val"))
+            variant = SNET_VARIANTS[SNET_FAMILY[name]]
+            snet = variant.build(width=width)
+            config = SNetTrainConfig(**common, gan_weight=0.01 if variant.gan else 0.0,
+                                     identity=identity | {"kinds": kinds, "windows": len(train)})
+            results = {"snet": train_snet(snet, train, val, config)}
+            card = _card(name, data, kinds, results, config, len(train))
+            _save(VUNet(VUNetModel(snet, None)), path, card)
+        elif name == "floornet":
+            vunet_file = weights_file("dnet", weights_dir)
+            vunet_file = vunet_file if vunet_file.is_file() else shipped_weights("vunet")
+            vunet = VUNet.from_pretrained(vunet_file, precision="fp32")
+            kinds = sorted(FLOOR_KINDS)
+            train, val = (ConcatDataset(
+                [FloorFrames.from_episodes(data, k, s, stride) for k, stride in FLOOR_KINDS.items()]
+                + [_cached_futures(out_dir, vunet, vunet_file, data, s, progress)])
+                for s in ("train", "val"))
+            model = FloorNetModel(width, 128, full_res=full_res)
+            config = FloorNetTrainConfig(**common, transplant=transplant, edge_weight=edge_weight,
+                                         footprint_weight=footprint_weight,
+                                         identity=identity | {
+                "kinds": kinds, "frames": len(train), "vunet": weights_digest(vunet_file)})
+            results = {"floornet": train_floornet(model, train, val, config)}
+            card = _card(name, data, kinds, results, config, len(train))
+            card["vunet"] = {"file": vunet_file.name, "sha256": weights_digest(vunet_file)}
+            _save(FloorNet(model), path, card)
+        elif name in FUTURE_FLOORNETS:
+            strides = {"train": FUTURE_FLOOR_KINDS | dict.fromkeys(extra_kinds, 1),
+                       "val": FUTURE_FLOOR_KINDS}
+            kinds = sorted(strides["train"])
+            train, val = (ConcatDataset([FutureFloor.from_episodes(
+                data, k, s, FUTURE_STEPS + 1, stride,
+                people=(edges == "people" or people_head) and s == "train")
+                for k, stride in strides[s].items()]) for s in ("train", "val"))
+            model = FloorNetModel(width, 128, frames=2, steps=FUTURE_STEPS + 1, full_res=full_res,
+                                  people=people_head)
+            if init_from is not None:
+                model.start_from(FloorNet.from_pretrained(init_from, precision="fp32").model)
+            config = FloorNetTrainConfig(**common, near_weight=FUTURE_FLOOR_NEAR_WEIGHT,
+                                         transplant=transplant, edge_weight=edge_weight,
+                                         edges=edges, footprint_weight=footprint_weight,
+                                         identity=identity | {"kinds": kinds,
+                                                              "frames": len(train)})
+            results = {"floornet": train_floornet(model, train, val, config)}
+            card = _card(name, data, kinds, results, config, len(train))
+            if init_from is not None:
+                card["init_from"] = {"file": init_from.name, "sha256": identity["init_from"]}
+            _save(FloorNet(model), path, card)
+        elif name in DNET_FAMILY:
+            kinds = ["gs3"]
+            snet_file = _base_weights("snet", weights_dir, name)
+            snet = VUNet.from_pretrained(snet_file).model.snet
+            train, val = (WindowDataset(data, kinds, s, length=3) for s in ("train", "val"))
+            dnet = build_dnet_variant(DNET_FAMILY[name], width=width)
+            config = DNetTrainConfig(**common, identity=identity | {
+                "kinds": kinds, "windows": len(train), "snet": weights_digest(snet_file)})
+            results = {"dnet": train_dnet(dnet, snet, train, val, config)}
+            card = _card(name, data, kinds, results, config, len(train))
+            _save(VUNet(VUNetModel(snet, dnet)), path, card)
         else:
-            train, val = (WindowDataset(data, kinds, s, length=1) for s in ("train", "val"))
-            model = GONetModel(width, 128)
-            results = train_gonet(model, train, val, labelled, labelled_val, config)
-            train_items = len(train)
-        card = _card(name, data, kinds, results, config, train_items)
-        if name == "gonet-t":
-            card["gonet_base"] = {"file": base_file.name, "sha256": weights_digest(base_file)}
-        _save(GONet(model), path, card)
-    return {"weights": str(path), **card}
+            kinds = ["gs2", "gs3"]
+            length = GONET_T_WINDOW if name == "gonet-t" else 1
+            labelled, labelled_val = (_balanced(WindowDataset(data, kinds, s, length=length,
+                                                              stride=stride), seed)
+                                      for s, stride in (("train", LABELLED_STRIDE), ("val", 1)))
+            # the classifier sees a smaller set: many more (early-stopped) epochs, at the paper's lr
+            # (at 1e-3 its sigmoid saturates at p = 1 on these unnormalised features); about
+            # batch_size frames a step for GONet-t too
+            config = GONetTrainConfig(**(common | {"epochs": CLASSIFIER_EPOCHS * epochs,
+                                                   "batch_size": max(1, batch_size // length)}),
+                                      gan_epochs=epochs if gan_epochs is None else gan_epochs,
+                                      invg_epochs=epochs, classifier_lr=1e-4, patience=10,
+                                      identity=identity | {"kinds": kinds,
+                                                           "labelled": len(labelled)})
+            if name == "gonet-t":
+                base_file = _base_weights("gonet", weights_dir, name)
+                config.identity["gonet"] = weights_digest(base_file)
+                base = GONet.from_pretrained(base_file).model
+                model = GONetModel(**(base.config | {"temporal": True}))
+                shared = {k: v for k, v in base.state_dict().items()
+                          if not k.startswith("classifier.")}
+                model.load_state_dict(shared, strict=False)
+                results = {"gonet_classifier": train_gonet_classifier(model, labelled, labelled_val,
+                                                                      config)}
+                train_items = len(labelled)
+            else:
+                train, val = (WindowDataset(data, kinds, s, length=1) for s in ("train", "val"))
+                model = GONetModel(width, 128)
+                results = train_gonet(model, train, val, labelled, labelled_val, config)
+                train_items = len(train)
+            card = _card(name, data, kinds, results, config, train_items)
+            if name == "gonet-t":
+                card["gonet_base"] = {"file": base_file.name, "sha256": weights_digest(base_file)}
+            _save(GONet(model), path, card)
+        return {"weights": str(path), **card}

@@ -40,14 +40,14 @@ finished run under OUT, by method and seed: :mod:`vunet_gym.training.rl_report`)
 A run is deterministic for a given seed when not interrupted (a resumed run continues from
 the checkpoint with freshly reset episodes, seeded by ``seed`` plus the checkpoint's timesteps,
 so it does not replay the start's). One process at a time trains a run: its folder is locked
-(``.lock``), and a resume's settings must match its checkpoint's, checked before anything is
-built (``config.json`` holds the settings of the latest invocation not refused).
+(:func:`vunet_gym.files.locked_folder`), and a resume's settings must match its checkpoint's,
+checked before anything is built (``config.json`` holds the settings of the latest invocation
+not refused).
 """
 
 from __future__ import annotations
 
 import csv
-import fcntl
 import hashlib
 import io
 import json
@@ -69,7 +69,7 @@ from tqdm import tqdm
 from vunet_gym.datasets.splits import split_buildings
 from vunet_gym.envs.constants import V_MAX, W_MAX
 from vunet_gym.envs.registration import SCENARIOS
-from vunet_gym.files import atomic_path, write_json, write_text
+from vunet_gym.files import atomic_path, locked_folder, write_json, write_text
 from vunet_gym.training.rl_report import compare_runs
 
 STATE_FILE = "state.json"
@@ -361,18 +361,6 @@ def _run_key(config: dict[str, Any]) -> dict[str, Any]:
     return json.loads(json.dumps({k: v for k, v in made.items() if k not in RESUMABLE}))  # as saved
 
 
-def claim_run(run_dir: str) -> Any:
-    """Lock ``run_dir`` for this process: returns the lock's open file (keep it open while
-    training; the lock goes with the process). RuntimeError if another process holds it."""
-    lock = open(os.path.join(run_dir, ".lock"), "w")  # noqa: SIM115 (held for the run)
-    try:
-        fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except BlockingIOError:
-        lock.close()
-        raise RuntimeError(f"another train-rl process is running {run_dir}") from None
-    return lock
-
-
 def check_resume(cfg: RLConfig, made: dict[str, Any], run_dir: str) -> None:
     """ValueError naming the keys that differ unless the checkpoint's config ``made`` is
     ``cfg``'s run but for ``RESUMABLE``."""
@@ -465,12 +453,8 @@ def train_rl(cfg: RLConfig, progress: bool = True) -> dict[str, Any]:
         raise ValueError(f"cost_limit and lambda_lr must be >= 0, got {cfg.cost_limit}, "
                          f"{cfg.lambda_lr}")
     run_dir = os.path.join(cfg.out, run_name(cfg))
-    os.makedirs(run_dir, exist_ok=True)
-    lock = claim_run(run_dir)
-    try:
+    with locked_folder(run_dir):
         return _train(cfg, run_dir, progress)
-    finally:
-        lock.close()
 
 
 def _train(cfg: RLConfig, run_dir: str, progress: bool) -> dict[str, Any]:
