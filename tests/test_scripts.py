@@ -1,7 +1,10 @@
-"""The reproducible pipelines in scripts/: they run on a fresh clone and fail loudly.
+"""The reproducible pipelines in scripts/: what they call, in which order, and that they fail
+loudly.
 
 ``vunet-gym`` is replaced on PATH by a stub that records its arguments and fails for the model
-named in ``FAIL_ON``, so the scripts' control flow is tested without training anything."""
+named in ``FAIL_ON``, so the scripts' control flow is tested without training anything; every
+recorded call is parsed by the real CLI and checked against the card of the weights it
+publishes."""
 
 import json
 import os
@@ -12,7 +15,8 @@ from vunet_gym.cli.main import build_parser
 from vunet_gym.models.pretrained import DEFAULT_WIDTH
 from vunet_gym.training.recipes import CLASSIFIER_EPOCHS, WIDTHS, weights_file
 
-SCRIPTS = Path(__file__).resolve().parent.parent / "scripts"
+ROOT = Path(__file__).resolve().parent.parent
+SCRIPTS = ROOT / "scripts"
 STUB = """#!/usr/bin/env bash
 echo "$@" >> "$CALLS"
 if [[ -n "${FAIL_ON:-}" && " $* " == *" $FAIL_ON "* ]]; then echo "stub: $FAIL_ON fails"; exit 3; fi
@@ -34,15 +38,22 @@ def _run(tmp_path: Path, fail_on: str = "") -> subprocess.CompletedProcess:
                           env=env, capture_output=True, text=True, timeout=60)
 
 
-def test_train_weights_runs_on_a_fresh_clone_and_publishes(tmp_path):
+def test_train_weights_publishes_every_shipped_model_after_what_it_builds_on(tmp_path):
+    """The calls publish exactly the shipped weights files (a shipped model without a recipe, or
+    a recipe for a model that does not ship, fails), each after the weights it trains on: the
+    DNets on ``snet``'s, FloorNet on ``dnet``'s predictions; ``runs/`` is created."""
     done = _run(tmp_path)
     assert done.returncode == 0, done.stderr
-    calls = (tmp_path / "calls.txt").read_text().splitlines()
-    trained = sorted(c.split()[1] for c in calls)
-    assert trained == sorted(["snet", "dnet", "dnet-ed+s+m", "dnet-unet+s", "dnet-ed+s", "gonet",
-                              "ed", "ed+gan", "unet", "unet+gan", "unet+s", "floornet",
-                              "floornet-future", "floornet-future-wide"])
-    assert all("--publish" in c.split() and "--runs runs" in c for c in calls)
+    calls = [c.split() for c in (tmp_path / "calls.txt").read_text().splitlines()]
+    trained = [c[1] for c in calls]
+    assert all(c[0] == "train" and "--publish" in c and "--runs runs" in " ".join(c)
+               for c in calls)
+    shipped = sorted((ROOT / "vunet_gym" / "weights").glob("*.safetensors"))
+    assert sorted(weights_file(name) for name in trained) == shipped
+    assert len(set(trained)) == len(trained)  # each once
+    for base, later in (("snet", ("dnet", "dnet-ed+s+m", "dnet-unet+s", "dnet-ed+s")),
+                        ("dnet", ("floornet",))):
+        assert all(trained.index(base) < trained.index(name) for name in later), trained
     assert (tmp_path / "runs" / "lane_a.log").is_file()  # runs/ is created, not assumed
 
 

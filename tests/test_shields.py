@@ -525,13 +525,28 @@ def make_depth_shielded():
 
 @pytest.mark.parametrize("vec", [DummyVecEnv, SubprocVecEnv])
 def test_vectorised(vec):
+    """Shields inside the sub-envs (here or in worker processes) decide as the same shields
+    stepped one by one: the same seeds, commands, verdicts, rewards and costs."""
+    commands = np.array([[0.5, 0.0], [0.2, 0.5]], np.float32)
+    alone = []
+    for i in range(2):  # SB3 seeds sub-env i with seed + i
+        shield = make_depth_shielded()
+        shield.reset(seed=i)
+        alone.append([shield.step(commands[i])[1:] for _ in range(3)])
+        shield.close()
     venv = vec([make_depth_shielded, make_depth_shielded])
     try:
         venv.seed(0)
         venv.reset()
-        for _ in range(3):
-            _, _, _, infos = venv.step(np.array([[0.5, 0.0], [0.2, 0.5]], np.float32))
-        assert all("shield" in info for info in infos)
+        for t in range(3):
+            _, rewards, dones, infos = venv.step(commands)
+            for i, info in enumerate(infos):
+                reward, terminated, truncated, expected = alone[i][t]
+                assert rewards[i] == pytest.approx(reward)
+                assert dones[i] == (terminated or truncated)
+                assert info["cost"] == expected["cost"]
+                for key in ("executed", "source", "stop", "probabilities", "scored"):
+                    np.testing.assert_array_equal(info["shield"][key], expected["shield"][key])
     finally:
         venv.close()
 
