@@ -87,7 +87,7 @@ class VUNetShield(Shield):
     (:mod:`vunet_gym.shields.floor_scores`): p(t) differs by row, and what lies beside a path
     does not count. With ``maps="grid"`` (the default) FloorNet segments the real frames t-1
     and t only and VUNet moves their maps as it moves the frames (``VUNet.move_maps``: the
-    better of the two ways on the test buildings' future floor labels, README); ``maps="frames"``
+    better of the two ways on the test buildings' future floor labels); ``maps="frames"``
     runs FloorNet on each predicted frame. ``estimator="gonet"`` (the paper's):
     p(t) is GONet on the current frame, p(t + k) GONet on the k-th predicted frame. With GONet-t
     (``gonet.temporal``) the LSTM runs over the real frames of the episode and each path's

@@ -15,13 +15,14 @@ The episode ends at the goal, on a collision or fall, or after ``steps`` periods
 - ``demo.mp4``: the map around the robot above the time and running counts, beside the fisheye
   view with the five paths drawn on the floor in colour by their predicted traversability
   (red 0 .. green 1) and the shield's state (ok / ALARM / slow / steer X / STOP);
-- ``demo.gif``: the same frames at 0.4 scale and 64 colours, for a README;
+- ``demo.gif``: the same frames at 0.4 scale and 64 colours, for a web page;
 - ``fig7.png``: like the paper's Fig. 7, at the first intervention: previous and current images
   and each candidate's predicted images with their probabilities underneath (VUNet shields),
   or the future floor maps with each candidate's footprints and probabilities (floor shield);
 - ``views.png``: the four camera views and the rgb_array render.
 
-The scene was picked by a search over start poses with open floor ahead (README).
+The scene is one a search over start poses found with open floor ahead, so that the demo shows
+the shield acting on the driver rather than a collision at the start.
 """
 
 from __future__ import annotations

@@ -10,16 +10,20 @@ Kinds (each a sequence of frames at the 1/3 s control period):
 - ``close``: close calls, the closed loop's own states: the evaluation's reckless driver
   (:class:`~vunet_gym.envs.drivers.PersistentReckless`) held by the shipped floor shield in
   multi-path in static buildings, so the robot slows, creeps up to walls and furniture and turns
-  away at close range, where the shield's maps fail (docs/experiments.md, session 16). Its
-  frames depend on the floor shield's weights and runtime at generation time (not recorded in
-  the files: regenerate it into a new folder after retraining FloorNet-future); the labels, as
-  everywhere, are the simulator's;
+  away at close range, where the shield's maps fail. Its frames depend on the floor shield's
+  weights and runtime at generation time (not recorded in the files: regenerate it into a new
+  folder after retraining FloorNet-future); the labels, as everywhere, are the simulator's;
 - ``doorway``: doorways between rooms, every room with its own floor material: the evaluation's
   careful driver starts 0.3-1.5 m before a door, facing through it, its goal 1-2 m into the
   next room, and the episode ends at the goal (static buildings). FloorNet-future reads a floor
   of another material past a threshold as not floor 5-20x as often as floor elsewhere, and the
-  floor shield holds careful drivers there (docs/experiments.md, sessions 19-26); in the other
-  kinds such frames are about 3 % of the free ones.
+  floor shield holds careful drivers there; in the other kinds such frames are about 3 % of the
+  free ones.
+
+No shipped model trains on ``close`` or ``doorway``: they are the data of the FloorNet training
+options for those failure cases (``vunet-gym train floornet-future --extra-kinds doorway``,
+:mod:`vunet_gym.training.recipes`), and ``doorway`` is in the default data sets so that those
+options run on them as they are.
 
 Storage: one HDF5 file per episode, ``DIR/<kind>/<kind>_<index>.h5`` (``<kind>_s<seed>_<index>.h5``
 for a seed other than 0), with datasets ``images`` (T,128,128,3) uint8, ``twist`` (T,2) commanded

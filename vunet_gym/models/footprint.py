@@ -17,7 +17,7 @@ the centre of the robot's disc, looking along +x; the floor is the plane z = 0. 
   on the one-bit label's own footprint, the true floor labels agree with the label on 0.988 of
   the balanced test picks when any non-floor pixel counts and on 0.895 when 1 % may be
   non-floor; FloorNet's maps reach 0.815 / 0.880 (val / test picks) with the minimum against
-  0.782 / 0.735 with the 5 % quantile first tried.
+  0.782 / 0.735 with the 5 % quantile.
 - :func:`path_masks`: the footprints of the next periods along a held twist, all placed in the
   current view (a static floor: the view after k periods would see the same floor elsewhere).
 - :func:`label_mask`: the pixels of the one-bit label's footprint (the robot's width, from its
@@ -45,9 +45,9 @@ from vunet_gym.envs.constants import (
 from vunet_gym.envs.lens import fisheye_directions, project_fisheye
 
 FOOTPRINT_MARGIN = 0.0
-"""Metres added to the disc's radius. 0.03 froze a careful driver beside a wall on the validation
-buildings: the one-bit label's rectangle is only 0.02 m wider than the disc, and FloorNet's
-maps blur a wall's edge by a pixel or two (docs/experiments.md, session 14)."""
+"""Metres added to the disc's radius. 0.03 freezes a careful driver beside a wall on the
+validation buildings: the one-bit label's rectangle is only 0.02 m wider than the disc, and
+FloorNet's maps blur a wall's edge by a pixel or two."""
 LOOKAHEAD = 0.10  # metres of arc beyond one period's travel
 QUANTILE = 0.0
 LABEL_LOOKAHEAD = 0.6  # metres: envs.traversability.LOOKAHEAD, the one-bit label's

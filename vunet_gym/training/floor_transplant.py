@@ -1,19 +1,24 @@
 """Floor transplants: FloorNet training frames whose floor changes material at a random line.
 
 Buildings give every room its own floor material, so a robot at a doorway sees the next room's
-floor past the threshold; such frames are about 3 % of the generated data, and FloorNet learnt
-to read an unfamiliar floor beyond a straight edge as "not floor" (docs/experiments.md, sessions
-19-20). A transplant makes that case common: pick a random straight line on the ground ahead
-(robot frame) and, on one side of it, replace the pixels that are floor in both this frame and a
-donor frame by the donor's pixels. All frames share the camera model, so a floor pixel sees the
-same ground point (same distance, same texture scale) in every frame: the pasted floor is a real
-rendering of another material at the right place, and the label does not change (floor stays
-floor, the rest is untouched); the region keeps ``ERODE_PX`` off any floor edge.
+floor past the threshold; such frames are about 3 % of the generated data, and FloorNet reads an
+unfamiliar floor beyond a straight edge as "not floor". A transplant makes that case common:
+pick a random straight line on the ground ahead (robot frame) and, on one side of it, replace
+the pixels that are floor in both this frame and a donor frame by the donor's pixels. All frames
+share the camera model, so a floor pixel sees the same ground point (same distance, same
+texture scale) in every frame: the pasted floor is a real rendering of another material at the
+right place, and the label does not change (floor stays floor, the rest is untouched); the
+region keeps ``ERODE_PX`` off any floor edge.
 
 A two-frame input (previous, current) must keep the floor's motion: the net tells floor from the
 rest partly by how it moves under the measured twist. So the previous frame's pasted pixels are
 the donor's *current* floor reprojected through this sample's own motion (the ground point each
 previous-frame pixel sees, moved into the current view), not the donor's previous frame.
+
+No shipped model uses it (their cards record ``transplant`` 0): it is the ``--transplant``
+option of ``vunet-gym train floornet`` / ``floornet-future`` (:mod:`vunet_gym.training.recipes`,
+tested in ``tests/test_floornet.py``), kept for the doorway case the shipped FloorNets still
+read as an edge; on the validation buildings it does not yet beat the shipped recipe.
 """
 
 from __future__ import annotations

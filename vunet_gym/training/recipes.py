@@ -40,6 +40,14 @@ folder. One process at a time trains into ``RUNS/NAME`` (:func:`vunet_gym.files.
   each window from a fresh LSTM state. ``vunet-gym evaluate`` scores it when
   ``gonet-t.safetensors`` is in its weights folder, and ``VUNetShield(env,
   gonet=GONet.from_pretrained(path))`` decides with it.
+
+Options no shipped model uses (their cards record the defaults): ``transplant``,
+``edge_weight`` / ``edges``, ``full_res``, ``footprint_weight``, ``people_head``,
+``extra_kinds`` and ``init_from``. They are FloorNet training variants aimed at the maps' open
+failures (a change of floor material at a doorway read as an edge; people's edges drawn a few
+pixels off), each off by default and tested (``tests/test_floornet.py``). In closed loop on the
+validation buildings none beats the shipped recipe in both modes, so they stay options for that
+work, not defaults.
 """
 
 from __future__ import annotations
