@@ -48,8 +48,8 @@ def test_train_weights_publishes_every_shipped_model_after_what_it_builds_on(tmp
     trained = [c[1] for c in calls]
     assert all(c[0] == "train" and "--publish" in c and "--runs runs" in " ".join(c)
                for c in calls)
-    shipped = sorted((ROOT / "vunet_gym" / "weights").glob("*.safetensors"))
-    assert sorted(weights_file(name) for name in trained) == shipped
+    shipped = sorted(p.name for p in (ROOT / "vunet_gym" / "weights").glob("*.safetensors"))
+    assert sorted(weights_file(name).name for name in trained) == shipped
     assert len(set(trained)) == len(trained)  # each once
     for base, later in (("snet", ("dnet", "dnet-ed+s+m", "dnet-unet+s", "dnet-ed+s")),
                         ("dnet", ("floornet",))):
