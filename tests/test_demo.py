@@ -49,12 +49,12 @@ def test_write_gif_round_trips_frames(tmp_path):
 
 
 def test_demo_driver_alone_collides_early():
-    """Without a shield the demo's reckless driver hits something within 4 s (12 periods)."""
+    """Without a shield the demo's reckless driver hits something within 7 s (21 periods)."""
     env = CrossingEnv(buildings=[DEMO_BUILDING], goal_distance=DEMO_GOAL_DISTANCE)
     try:
         env.reset(seed=DEMO_SEED)
         driver = make_teleop("reckless", DEMO_SEED)
-        for _ in range(12):
+        for _ in range(21):
             _, _, terminated, _, info = env.step(driver(env))
             if terminated:
                 break

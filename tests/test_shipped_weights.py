@@ -1,8 +1,10 @@
 """The shipped VUNet and GONet weights on a small fixed set of rendered frames: golden numbers.
 
 Three scenes of four 128 px fisheye frames each (two static buildings, one crossing scene), made
-here from fixed seeds and fixed commands. Each test first checks the frames are the recorded
-ones, so a failure says whether the world or the models changed.
+here from fixed seeds and fixed commands, with the 240 Hz dynamic physics they were recorded
+with (the kinematic default moves the robot a few millimetres differently). Each test first
+checks the frames are the recorded ones, so a failure says whether the world or the models
+changed.
 
 Golden numbers recorded on an AMD EPYC (AVX2, no AVX-512/AMX; torch 2.13.0+cpu). Measured spreads
 over the 6 predicted frames and 12 + 6 GONet scores:
@@ -59,7 +61,7 @@ BF16_IMAGE_MAX = 0.75  # [-1, 1] units, one pixel, measured 0.374 (sharp edges)
 
 def _scene(cls, building: int, seed: int, wall: bool) -> tuple[np.ndarray, np.ndarray]:
     """Frames (4, 128, 128, 3) uint8 and measured twists (4, 2) under ACTIONS."""
-    env = cls(buildings=[building])
+    env = cls(buildings=[building], physics="dynamic")
     try:
         obs, _ = env.reset(seed=seed)
         if wall:  # the clearest row 1 m from the outer wall, facing it
