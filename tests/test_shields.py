@@ -650,15 +650,14 @@ class MisSizedFloorNet:
     def __init__(self) -> None:
         import torch
 
-        self.calls = 0
-        self.layer = torch.nn.Linear(64 * 64 * 3, 5 * 128 * 128)
+        self.layer = torch.nn.Linear(64 * 64 * 3, 5)  # a head over a 64 px frame's pixels
 
     def future(self, prev, cur, twist):
         import torch
 
-        self.calls += 1
         x = torch.as_tensor(np.asarray(cur), dtype=torch.float32).reshape(1, -1)
-        return torch.sigmoid(self.layer(x)).reshape(1, 5, 128, 128).detach().numpy()
+        p = torch.sigmoid(self.layer(x))  # (1, 5) maps' levels; 128 px frames never get here
+        return p[:, :, None, None].expand(1, 5, 128, 128).detach().numpy()
 
 
 def test_a_mis_sized_net_is_refused_at_construction_not_turned_into_stops():
