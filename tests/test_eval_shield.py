@@ -196,3 +196,16 @@ def test_operating_curve_pools_the_cells_of_each_threshold(tmp_path, monkeypatch
     assert os.path.getsize(curves["plot"]) > 0 and os.path.exists(curves["json"])
     with pytest.raises(ValueError, match="thresholds in"):
         sweep_p_min(cfg, (1.5,))
+
+
+def test_the_evaluation_pool_is_disjoint_from_every_data_set_and_tuning_building():
+    from vunet_gym.datasets.splits import building_splits
+    from vunet_gym.evaluation.closed_loop import held_out_buildings
+
+    pool = held_out_buildings("pool")
+    assert len(pool) == len(set(pool)) >= 50
+    used = set().union(*(building_splits(seed, 40) for seed in range(3)))  # make_data.sh's pools
+    assert not used & set(pool)
+    assert set(held_out_buildings("val")) <= used and set(held_out_buildings("test")) <= used
+    with pytest.raises(ValueError, match="split must be one of"):
+        held_out_buildings("train")

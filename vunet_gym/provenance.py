@@ -15,20 +15,22 @@ WEIGHTS_DIR = _PACKAGE / "weights"
 
 @functools.cache
 def source_digest() -> str:
-    """First 12 hex digits of the SHA-256 over the Python sources a closed-loop result depends
+    """First 12 hex digits of the SHA-256 over the Python sources a closed-loop episode depends
     on (as installed, in a fixed order): the world (envs), the shields, the models and the
-    evaluation. A change there gives another digest; the CLI, apps, benchmarks, training and
-    docs do not enter."""
+    episode loop (evaluation/closed_loop.py). A change there gives another digest; the
+    summaries and reports of the evaluation, the CLI, apps, benchmarks, training and docs do not
+    enter."""
     import vunet_gym.envs
     import vunet_gym.shields
 
     digest = hashlib.sha256()
     roots = (Path(vunet_gym.envs.__file__).parent, Path(vunet_gym.shields.__file__).parent,
-             _PACKAGE / "models", _PACKAGE / "evaluation")
-    for root in roots:
-        for path in sorted(root.rglob("*.py")):
-            digest.update(f"{root.name}/{path.relative_to(root)}".encode())
-            digest.update(path.read_bytes())
+             _PACKAGE / "models")
+    files = [(root, path) for root in roots for path in sorted(root.rglob("*.py"))]
+    files.append((_PACKAGE / "evaluation", _PACKAGE / "evaluation" / "closed_loop.py"))
+    for root, path in files:
+        digest.update(f"{root.name}/{path.relative_to(root)}".encode())
+        digest.update(path.read_bytes())
     return digest.hexdigest()[:12]
 
 

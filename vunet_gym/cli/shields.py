@@ -140,9 +140,11 @@ def add_shield_commands(sub: argparse._SubParsersAction) -> None:
                     help="control periods of 1/3 s per episode (default: 150 = 50 s)")
     ev.add_argument("--seed", type=int, default=0,
                     help="episode i uses seed 1000 * SEED + i (default: 0)")
-    ev.add_argument("--split", choices=("test", "val"), default="test",
-                    help="buildings to drive: held-out test, or validation for choosing "
-                    "shield parameters (default: test)")
+    ev.add_argument("--split", choices=("pool", "test", "val"), default="test",
+                    help="buildings to drive: pool, the 60 buildings no data set or tuning uses "
+                    "(for reported figures); test, the default data sets' 6 held-out buildings; "
+                    "or val, their validation buildings, for choosing shield parameters "
+                    "(default: test)")
     ev.add_argument("--mode", choices=("multipath", "early_warning"), default="multipath",
                     help="shield mode (default: multipath)")
     ev.add_argument("--p-min", type=float, default=None, help="traversable-probability "

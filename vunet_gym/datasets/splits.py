@@ -10,6 +10,9 @@ import numpy as np
 
 KINDS = ("gs2", "gs3", "gs3-moving", "ped", "close", "doorway")
 SPLITS = ("train", "val", "test")
+POOL_SEED, POOL_SIZE = 45, 60
+"""The evaluation pool: buildings ``1000 * POOL_SEED + k``, k < ``POOL_SIZE``, of a run seed no
+data set, training run, validation or tuning uses (the data sets use run seeds 0-2)."""
 
 
 def building_splits(seed: int, buildings: int) -> dict[int, str]:
@@ -26,7 +29,10 @@ def building_splits(seed: int, buildings: int) -> dict[int, str]:
 
 def split_buildings(split: str, seed: int = 0, buildings: int = 40) -> list[int]:
     """The sorted building seeds of ``split`` ("train", "val" or "test") in the pool of
-    :func:`building_splits` (default: the default data sets' seed 0 and 40 buildings)."""
+    :func:`building_splits` (default: the default data sets' seed 0 and 40 buildings), or of
+    the evaluation pool for "pool" (:data:`POOL_SEED`; ``seed`` and ``buildings`` unused)."""
+    if split == "pool":
+        return list(1000 * POOL_SEED + np.arange(POOL_SIZE))
     if split not in SPLITS:
-        raise ValueError(f"split must be one of {SPLITS}, got {split!r}")
+        raise ValueError(f"split must be one of {(*SPLITS, 'pool')}, got {split!r}")
     return sorted(b for b, s in building_splits(seed, buildings).items() if s == split)

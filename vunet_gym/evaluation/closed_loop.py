@@ -77,7 +77,7 @@ class EvalConfig:
     episodes: int = 20
     max_steps: int = 150
     seed: int = 0
-    split: str = "test"  # the buildings driven: "test" (held out) or "val" (for tuning)
+    split: str = "test"  # the buildings driven (EVAL_SPLITS): "pool", "test" or "val" (tuning)
     mode: str = "multipath"
     p_min: float | None = None  # traversable-probability threshold; None = each shield's own
     # (shields.registry.default_p_min: the paper's 0.5, FloorShield's chosen on validation)
@@ -109,12 +109,17 @@ class EvalConfig:
         return key
 
 
+EVAL_SPLITS = ("pool", "test", "val")
+
+
 def held_out_buildings(split: str = "test") -> list[int]:
-    """The ``split`` ("test" or "val") buildings of the default data sets
-    (``datagen.split_buildings``); "val" is for choosing shield parameters."""
-    if split not in ("val", "test"):
-        raise ValueError(f"split must be 'val' or 'test', got {split!r}")
-    return split_buildings(split)
+    """The buildings of ``split``: "pool", the evaluation pool of 60 buildings no data set or
+    tuning uses (``datasets.splits.POOL_SEED``), for reported figures; "test" and "val", the
+    held-out buildings of the default data sets (``datasets.splits.split_buildings``); "val"
+    is for choosing shield parameters."""
+    if split not in EVAL_SPLITS:
+        raise ValueError(f"split must be one of {EVAL_SPLITS}, got {split!r}")
+    return [int(b) for b in split_buildings(split)]
 
 
 # ---------------------------------------------------------------------------- episodes
