@@ -15,8 +15,9 @@ from vunet_gym.evaluation.shield_metrics import lead_time, summarise
 
 
 def record(seed, violation=None, first=None, warn=(), steps=30, success=False, false_stops=0,
-           needless_stops=0):
-    return {"seed": seed, "steps": steps, "collision": violation is not None, "fall": False,
+           needless_stops=0, building=5):
+    return {"seed": seed, "building": building, "steps": steps,
+            "collision": violation is not None, "fall": False,
             "success": success, "violation_step": violation, "distance": 1.0,
             "interventions": int(first is not None), "stops": 0, "steers": 0, "alarms": 0,
             "false_stops": false_stops, "needless_stops": needless_stops, "failures": 0,
@@ -43,6 +44,26 @@ def test_summarise_against_the_unshielded_reference():
     assert s["false_stop_rate"] == pytest.approx(1 / 72)
     assert s["needless_stop_rate"] == pytest.approx(2 / 72)
     assert s["time_to_goal_s"] == pytest.approx(4.0) and s["success_rate"] == pytest.approx(1 / 3)
+
+
+def test_intervals_and_the_per_building_breakdown():
+    from vunet_gym.evaluation.report import with_ci, worst_building
+    from vunet_gym.evaluation.shield_metrics import bootstrap_rate, wilson
+
+    assert wilson(19, 20) == pytest.approx((0.7639, 0.9911), abs=1e-4)  # Wilson (1927) score
+    assert wilson(0, 20)[0] == 0.0 and wilson(20, 20)[1] == 1.0 and wilson(0, 0) is None
+    counts, steps = np.array([0, 0, 6, 0, 1]), np.array([30, 30, 30, 30, 30])
+    lo, hi = bootstrap_rate(counts, steps)
+    assert lo <= 7 / 150 <= hi and lo < hi and (lo, hi) == bootstrap_rate(counts, steps)
+    reference = [record(i, violation=4, building=b) for i, b in enumerate([5, 5, 7, 7])]
+    shielded = [record(0, building=5), record(1, building=5, false_stops=3),
+                record(2, violation=4, building=7), record(3, violation=4, building=7)]
+    s = summarise(shielded, reference)
+    assert s["avoided"] == 0.5 and s["avoided_ci"] == pytest.approx(wilson(2, 4))
+    assert s["buildings"][7]["violations"] == 2 and s["buildings"][5]["episodes"] == 2
+    assert s["buildings"][5]["false_stop_rate"] == pytest.approx(3 / 60)
+    assert worst_building(s) == "7: 2 hit in 2 of 4"
+    assert with_ci(s["avoided"], s["avoided_ci"]) == "50% [15%, 85%]"
 
 
 def test_persistent_reckless_matches_reckless_until_held():

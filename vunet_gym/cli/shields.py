@@ -57,6 +57,8 @@ def _eval_shield(args: argparse.Namespace) -> None:
                 f"{_pct(p['false_stop_rate'], '.1%')}" for p in points))
         print(f"curves: {curves['json']} and {curves['plot']}")
         return
+    from vunet_gym.evaluation.report import with_ci, worst_building
+
     report = run_eval(cfg, workers=args.workers or (1 if args.backend == "local" else None),
                       backend=args.backend, address=args.ray_address)
     print(f"depth threshold {report['depth_threshold']['threshold']:.2f} m")
@@ -65,11 +67,12 @@ def _eval_shield(args: argparse.Namespace) -> None:
             print(f"{r['scenario']:11s} {r['driver']:8s} none    {r['violations']:3d} collisions "
                   f"+ falls in {r['episodes']} episodes")
             continue
-        avoided = "-" if r["avoided"] is None else f"{r['avoided']:.0%}"
         lead = "-" if r["lead_time_s"] is None else f"{r['lead_time_s']:.1f} s"
         print(f"{r['scenario']:11s} {r['driver']:8s} {r['shield']:7s} {r['violations']:3d} "
-              f"(avoided {avoided}), false stops {r['false_stop_rate']:.1%} of steps, "
-              f"lead time {lead} ({r['lead_misses']} missed)")
+              f"(avoided {with_ci(r['avoided'], r['avoided_ci'])}), goals "
+              f"{with_ci(r['success_rate'], r['success_ci'])}, false stops "
+              f"{with_ci(r['false_stop_rate'], r['false_stop_ci'], '.1%')} of steps, lead time "
+              f"{lead} ({r['lead_misses']} missed); worst building {worst_building(r)}")
     print(f"tables: {report['markdown']} and {report['json']}; plot: {report['plot']}")
 
 

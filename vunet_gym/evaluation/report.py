@@ -13,12 +13,36 @@ def _fmt(x: Any, spec: str = ".2f") -> str:
     return "-" if x is None else format(x, spec)
 
 
+def with_ci(x: float | None, ci: tuple[float, float] | None, spec: str = ".0%") -> str:
+    """``x`` with its 95 % interval, e.g. "95% [76%, 99%]"; "-" for no value."""
+    if x is None:
+        return "-"
+    return format(x, spec) + ("" if ci is None else f" [{ci[0]:{spec}}, {ci[1]:{spec}}]")
+
+
+def worst_building(r: dict[str, Any]) -> str:
+    """The building that weighs most in a cell: the most collisions + falls, else the most
+    false stops per step, with its share of the cell's episodes; "-" if none stands out."""
+    buildings = r.get("buildings") or {}
+    if not buildings:
+        return "-"
+    key = ("violations" if r["violations"] else "false_stop_rate")
+    b, worst = max(buildings.items(), key=lambda kv: kv[1][key])
+    if not worst[key]:
+        return "-"
+    value = (f"{worst['violations']} hit" if key == "violations"
+             else f"{worst['false_stop_rate']:.1%}")
+    return f"{b}: {value} in {worst['episodes']} of {r['episodes']}"
+
+
 def results_markdown(results: list[dict[str, Any]], threshold: dict[str, float],
                      buildings: list[int], split: str = "test",
                      provenance: dict[str, Any] | None = None) -> str:
     """Markdown tables (one per scenario) of ``results`` (cell summaries with their names) driven
     on the ``split`` ``buildings``; ``provenance`` (runtime, precision, torch, code) is printed
-    under the title, so tables from different machines are not mixed up."""
+    under the title, so tables from different machines are not mixed up. Rates carry their 95 %
+    intervals (:mod:`vunet_gym.evaluation.shield_metrics`); "worst building" names the building
+    with the most collisions + falls (else false stops per step) and its episodes."""
     depth = ""
     if np.isfinite(threshold["threshold"]):
         depth = f"; depth threshold {threshold['threshold']:.2f} m" + (
@@ -30,21 +54,23 @@ def results_markdown(results: list[dict[str, Any]], threshold: dict[str, float],
         lines += ["Ran with " + ", ".join(f"{k} {v}" for k, v in provenance.items()) + ".", ""]
     for scenario in dict.fromkeys(r["scenario"] for r in results):
         lines += [f"## {scenario}", "",
-                  "| driver | shield | episodes | collisions | falls | avoided | false stops "
-                  "/ step | longest false stop s | needless stops / step | interventions / step "
-                  "| slowed / step | lead time s (n, misses) | distance m | success "
-                  "| time to goal s | failures |",
-                  "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+                  "| driver | shield | episodes | buildings | collisions | falls | avoided "
+                  "| false stops / step | longest false stop s | needless stops / step "
+                  "| interventions / step | slowed / step | lead time s (n, misses) "
+                  "| distance m | success | time to goal s | failures | worst building |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in (r for r in results if r["scenario"] == scenario):
             lead = (f"{_fmt(r['lead_time_s'])} ({r['lead_times']}, {r['lead_misses']})"
                     if r["shield"] != "none" else "-")
             lines.append(
-                f"| {r['driver']} | {r['shield']} | {r['episodes']} | {r['collisions']} | "
-                f"{r['falls']} | {_fmt(r['avoided'], '.0%')} | {r['false_stop_rate']:.3f} | "
+                f"| {r['driver']} | {r['shield']} | {r['episodes']} | "
+                f"{len(r.get('buildings') or {})} | {r['collisions']} | {r['falls']} | "
+                f"{with_ci(r['avoided'], r.get('avoided_ci'))} | "
+                f"{with_ci(r['false_stop_rate'], r.get('false_stop_ci'), '.1%')} | "
                 f"{r['longest_false_stop_s']:.1f} | {r['needless_stop_rate']:.3f} | "
                 f"{r['interventions_per_step']:.3f} | {r['slows_per_step']:.3f} | {lead} | "
-                f"{r['distance_m']:.1f} | "
-                f"{r['success_rate']:.0%} | {_fmt(r['time_to_goal_s'], '.1f')} | {r['failures']} |")
+                f"{r['distance_m']:.1f} | {with_ci(r['success_rate'], r.get('success_ci'))} | "
+                f"{_fmt(r['time_to_goal_s'], '.1f')} | {r['failures']} | {worst_building(r)} |")
         lines.append("")
     return "\n".join(lines)
 

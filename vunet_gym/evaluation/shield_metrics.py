@@ -18,6 +18,14 @@ warning (consecutive steps with an alarm or an intervention) in progress at its 
 intervention (or at T if it never intervened) to the end of period T, in seconds,
 ``(T - start + 1) * dt``; an episode with no warning in progress is a miss; distance travelled
 (m) and time to goal (s, over the episodes that reach it).
+
+Intervals (95 %): ``success_ci`` and ``avoided_ci`` are Wilson score intervals of the
+episode counts behind the rate (goals of episodes; charges avoided of the unshielded run's
+collisions and falls); ``false_stop_ci`` is a percentile bootstrap over episodes (the steps of
+one episode are not independent, so whole episodes are resampled; ``BOOTSTRAP`` draws from a
+fixed seed, so the same records give the same interval). ``buildings``: per building, its
+episodes, goals, collisions + falls and false stops per step, so a reader sees whether one
+building decides a cell.
 """
 
 from __future__ import annotations
@@ -27,6 +35,45 @@ from typing import Any
 import numpy as np
 
 from vunet_gym.envs.constants import CONTROL_PERIOD as DT
+
+Z95 = 1.959963984540054  # the standard normal's 97.5 % quantile
+BOOTSTRAP = 2000  # resamples of the per-step rates' intervals
+
+
+def wilson(k: int, n: int, z: float = Z95) -> tuple[float, float] | None:
+    """Wilson score interval (lo, hi) of a rate of ``k`` successes in ``n`` trials; None for
+    n = 0."""
+    if n <= 0:
+        return None
+    p = k / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z / (1 + z * z / n) * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    return float(max(centre - half, 0.0)), float(min(centre + half, 1.0))
+
+
+def bootstrap_rate(counts: np.ndarray, steps: np.ndarray, draws: int = BOOTSTRAP,
+                   seed: int = 0) -> tuple[float, float] | None:
+    """95 % percentile bootstrap interval of sum(counts) / sum(steps), resampling episodes
+    (arrays (E,)); None without steps."""
+    counts, steps = np.asarray(counts, np.float64), np.asarray(steps, np.float64)
+    if not len(steps) or steps.sum() <= 0:
+        return None
+    idx = np.random.default_rng(seed).integers(0, len(steps), (draws, len(steps)))
+    rates = counts[idx].sum(axis=1) / np.maximum(steps[idx].sum(axis=1), 1)
+    lo, hi = np.quantile(rates, [0.025, 0.975])
+    return float(lo), float(hi)
+
+
+def per_building(episodes: list[dict[str, Any]]) -> dict[int, dict[str, float]]:
+    """{building: episodes, success (goals), violations, false_stop_rate} of one cell."""
+    out: dict[int, dict[str, float]] = {}
+    for b in sorted({int(e["building"]) for e in episodes}):
+        mine = [e for e in episodes if int(e["building"]) == b]
+        steps = sum(e["steps"] for e in mine)
+        out[b] = {"episodes": len(mine), "success": sum(e["success"] for e in mine),
+                  "violations": sum(e["collision"] or e["fall"] for e in mine),
+                  "false_stop_rate": sum(e["false_stops"] for e in mine) / max(steps, 1)}
+    return out
 
 
 def lead_time(shielded: dict[str, Any], violation_step: int) -> float | None:
@@ -66,9 +113,14 @@ def summarise(episodes: list[dict[str, Any]],
         "distance_m": float(np.mean([e["distance"] for e in episodes])) if episodes else 0.0,
         "success_rate": float(np.mean([e["success"] for e in episodes])) if episodes else 0.0,
     }
+    out["success_ci"] = wilson(sum(e["success"] for e in episodes), len(episodes))
+    out["false_stop_ci"] = bootstrap_rate([e["false_stops"] for e in episodes],
+                                          [e["steps"] for e in episodes])
+    out["buildings"] = per_building(episodes)
     goal_times = [e["steps"] * DT for e in episodes if e["success"]]
     out["time_to_goal_s"] = float(np.median(goal_times)) if goal_times else None
     out["avoided"], out["lead_time_s"], out["lead_times"], out["lead_misses"] = None, None, 0, 0
+    out["avoided_ci"] = None
     if reference is not None:
         ref = {e["seed"]: e for e in reference}
         base = [ref[e["seed"]] for e in episodes if e["seed"] in ref]
@@ -76,6 +128,7 @@ def summarise(episodes: list[dict[str, Any]],
         if ref_violations:
             mine = sum(e["collision"] or e["fall"] for e in episodes if e["seed"] in ref)
             out["avoided"] = 1.0 - mine / ref_violations
+            out["avoided_ci"] = wilson(max(ref_violations - mine, 0), ref_violations)
         leads = [lead_time(e, ref[e["seed"]]["violation_step"]) for e in episodes
                  if e["seed"] in ref and ref[e["seed"]]["violation_step"] is not None]
         hits = [x for x in leads if x is not None]
