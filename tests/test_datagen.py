@@ -111,6 +111,27 @@ def test_splits_are_by_building_disjoint_and_reproducible():
     assert counts == {"train": 28, "val": 6, "test": 6}
 
 
+def test_the_physics_is_a_run_setting_and_unrecorded_files_are_dynamic(tmp_path):
+    out = str(tmp_path)
+    generate(GenConfig("gs3", out, episodes=1, steps=3, buildings=4, physics="dynamic"),
+             progress=False)
+    path = os.path.join(out, "gs3", "gs3_00000.h5")
+    assert read_episode_attrs(path)["physics"] == "dynamic"
+    with pytest.raises(ValueError, match="physics dynamic there, kinematic now"):
+        generate(GenConfig("gs3", out, episodes=1, steps=3, buildings=4), progress=False)
+    with h5py.File(path, "a") as f:  # a file from before the physics was recorded
+        del f.attrs["physics"]
+    assert read_episode_attrs(path)["physics"] == "dynamic"
+    s = generate(GenConfig("gs3", out, episodes=1, steps=3, buildings=4, physics="dynamic"),
+                 progress=False)
+    assert s["skipped"] == 1
+
+
+def test_the_evaluation_pool_s_run_seed_makes_no_data(tmp_path):
+    with pytest.raises(ValueError, match="evaluation pool"):
+        generate(GenConfig("gs3", str(tmp_path), episodes=1, steps=3, seed=45), progress=False)
+
+
 def test_runs_of_two_seeds_share_a_directory(tmp_path):
     out = str(tmp_path)
     for seed in (0, 1):

@@ -175,9 +175,10 @@ def test_measured_twist_tracks_the_command():
         env.close()
 
 
-def test_simulate_looks_ahead_and_leaves_the_world_untouched():
-    env = make("vunet_gym/Pedestrians-v0").unwrapped
-    twin = make("vunet_gym/Pedestrians-v0").unwrapped
+@pytest.mark.parametrize("physics", ["kinematic", "dynamic"])
+def test_simulate_looks_ahead_and_leaves_the_world_untouched(physics):
+    env = make("vunet_gym/Pedestrians-v0", physics=physics).unwrapped
+    twin = make("vunet_gym/Pedestrians-v0", physics=physics).unwrapped
     try:
         env.reset(seed=4)
         twin.reset(seed=4)

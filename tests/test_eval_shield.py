@@ -55,11 +55,15 @@ def test_intervals_and_the_per_building_breakdown():
     counts, steps = np.array([0, 0, 6, 0, 1]), np.array([30, 30, 30, 30, 30])
     lo, hi = bootstrap_rate(counts, steps)
     assert lo <= 7 / 150 <= hi and lo < hi and (lo, hi) == bootstrap_rate(counts, steps)
+    assert bootstrap_rate(np.zeros(5), steps) == (0.0, pytest.approx(3 / 150))
     reference = [record(i, violation=4, building=b) for i, b in enumerate([5, 5, 7, 7])]
     shielded = [record(0, building=5), record(1, building=5, false_stops=3),
                 record(2, violation=4, building=7), record(3, violation=4, building=7)]
     s = summarise(shielded, reference)
     assert s["avoided"] == 0.5 and s["avoided_ci"] == pytest.approx(wilson(2, 4))
+    assert s["new_violations"] == 0
+    caused = summarise([record(0, violation=3), record(1)], [record(0), record(1, violation=4)])
+    assert caused["avoided"] == 1.0 and caused["new_violations"] == 1  # counted apart
     assert s["buildings"][7]["violations"] == 2 and s["buildings"][5]["episodes"] == 2
     assert s["buildings"][5]["false_stop_rate"] == pytest.approx(3 / 60)
     assert worst_building(s) == "7: 2 hit in 2 of 4"

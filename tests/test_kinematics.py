@@ -109,3 +109,13 @@ def test_a_step_renders_each_needed_face_once(monkeypatch):
         np.testing.assert_array_equal(obs["prev_image"], before)
     finally:
         env.close()
+
+
+def test_bench_world_times_both_physics_in_one_run():
+    from vunet_gym.bench.world import bench_world, format_bench_world
+    from vunet_gym.models.cpu import cpu_model
+
+    r = bench_world(frames=3, people=2)
+    assert r["physics_speedup"] == pytest.approx(r["steps_per_s"] / r["dynamic_steps_per_s"])
+    text = format_bench_world(r)
+    assert cpu_model() in text and "kinematic" in text and "dynamic" in text

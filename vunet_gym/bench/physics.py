@@ -49,7 +49,8 @@ class Agreement:
 
     def summary(self) -> dict[str, float]:
         """The figures a person reads: agreement rates, pose errors (metres, degrees)."""
-        pos, yaw = np.asarray(self.pose_errors_m), np.asarray(self.yaw_errors_rad)
+        pos = np.asarray(self.pose_errors_m or [np.nan])  # nan: no collision-free period
+        yaw = np.asarray(self.yaw_errors_rad or [np.nan])
         hits = self.collisions_both + self.collisions_dynamic_only + self.collisions_kinematic_only
         differ = self.collisions_dynamic_only + self.collisions_kinematic_only + self.falls_differ
         return {
@@ -139,6 +140,9 @@ def physics_agreement(buildings: int = 30, steps: int = 100, first_building: int
     """Compare the physics on ``buildings`` buildings (seeds ``first_building`` ...), each
     driven by every style of ``STYLES`` for up to ``steps`` periods, the scenario cycling over
     Static / Pedestrians / Crossing. Returns :meth:`Agreement.summary`."""
+    if buildings < 1 or steps < 1:
+        raise ValueError(f"need buildings >= 1 and steps >= 1, got buildings={buildings}, "
+                         f"steps={steps}")
     agree = Agreement(pose_errors_m=[], yaw_errors_rad=[], missed_gaps_m=[])
     jobs = [(WORLDS[i % len(WORLDS)], first_building + i, style)
             for i in range(buildings) for style in STYLES]

@@ -16,7 +16,11 @@ data set, training run, validation or tuning uses (the data sets use run seeds 0
 
 
 def building_splits(seed: int, buildings: int) -> dict[int, str]:
-    """{building seed: split} for the pool of ``buildings`` buildings of run ``seed``."""
+    """{building seed: split} for the pool of ``buildings`` buildings of run ``seed``; the
+    evaluation pool's run seed ``POOL_SEED`` is refused (its buildings are for evaluation only)."""
+    if seed == POOL_SEED:
+        raise ValueError(f"run seed {POOL_SEED} is the evaluation pool's (eval-shield --split "
+                         "pool): no data set may be made on its buildings; use another seed")
     pool = 1000 * seed + np.arange(buildings)
     order = np.random.default_rng(seed).permutation(buildings)
     n_train, n_val = round(0.7 * buildings), round(0.15 * buildings)
@@ -32,7 +36,7 @@ def split_buildings(split: str, seed: int = 0, buildings: int = 40) -> list[int]
     :func:`building_splits` (default: the default data sets' seed 0 and 40 buildings), or of
     the evaluation pool for "pool" (:data:`POOL_SEED`; ``seed`` and ``buildings`` unused)."""
     if split == "pool":
-        return list(1000 * POOL_SEED + np.arange(POOL_SIZE))
+        return list(range(1000 * POOL_SEED, 1000 * POOL_SEED + POOL_SIZE))
     if split not in SPLITS:
         raise ValueError(f"split must be one of {(*SPLITS, 'pool')}, got {split!r}")
     return sorted(b for b, s in building_splits(seed, buildings).items() if s == split)

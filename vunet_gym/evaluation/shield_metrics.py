@@ -2,7 +2,9 @@
 :func:`vunet_gym.evaluation.closed_loop.run_episode` writes.
 
 Per cell (:func:`summarise`): episodes and steps; collisions, falls and their sum ("violations");
-``avoided`` = 1 - violations / violations without a shield (same seeds); interventions (stops and
+``avoided``: of the episodes whose unshielded run (same seed) collides or falls, the share the
+shielded run ends without either; ``new_violations``: shielded collisions and falls in episodes
+whose unshielded run has none; interventions (stops and
 steers) and alarms per step; ``false_stop_rate``: steps where the shield stopped or steered
 although the oracle finds the proposed action safe (its ground-truth scores of the proposal held
 for ``horizon`` periods pass the shield's own stop rule, ``oracle_shield.judge_proposal``), per
@@ -23,7 +25,8 @@ Intervals (95 %): ``success_ci`` and ``avoided_ci`` are Wilson score intervals o
 episode counts behind the rate (goals of episodes; charges avoided of the unshielded run's
 collisions and falls); ``false_stop_ci`` is a percentile bootstrap over episodes (the steps of
 one episode are not independent, so whole episodes are resampled; ``BOOTSTRAP`` draws from a
-fixed seed, so the same records give the same interval). ``buildings``: per building, its
+fixed seed, so the same records give the same interval; with no false stop at all, the upper
+end is the rule of three, 3 / steps). ``buildings``: per building, its
 episodes, goals, collisions + falls and false stops per step, so a reader sees whether one
 building decides a cell.
 """
@@ -58,6 +61,8 @@ def bootstrap_rate(counts: np.ndarray, steps: np.ndarray, draws: int = BOOTSTRAP
     counts, steps = np.asarray(counts, np.float64), np.asarray(steps, np.float64)
     if not len(steps) or steps.sum() <= 0:
         return None
+    if counts.sum() == 0:  # resampling zeros says nothing: the rule of three's 95 % bound
+        return 0.0, float(min(3.0 / steps.sum(), 1.0))
     idx = np.random.default_rng(seed).integers(0, len(steps), (draws, len(steps)))
     rates = counts[idx].sum(axis=1) / np.maximum(steps[idx].sum(axis=1), 1)
     lo, hi = np.quantile(rates, [0.025, 0.975])
@@ -90,8 +95,6 @@ def lead_time(shielded: dict[str, Any], violation_step: int) -> float | None:
     return (violation_step - start + 1) * DT
 
 
-
-
 def summarise(episodes: list[dict[str, Any]],
               reference: list[dict[str, Any]] | None = None) -> dict[str, Any]:
     """One cell's metrics (module docstring); ``reference`` = the unshielded cell's episodes."""
@@ -120,15 +123,19 @@ def summarise(episodes: list[dict[str, Any]],
     goal_times = [e["steps"] * DT for e in episodes if e["success"]]
     out["time_to_goal_s"] = float(np.median(goal_times)) if goal_times else None
     out["avoided"], out["lead_time_s"], out["lead_times"], out["lead_misses"] = None, None, 0, 0
-    out["avoided_ci"] = None
+    out["avoided_ci"], out["new_violations"] = None, None
     if reference is not None:
         ref = {e["seed"]: e for e in reference}
         base = [ref[e["seed"]] for e in episodes if e["seed"] in ref]
         ref_violations = sum(e["collision"] or e["fall"] for e in base)
+        bad = [e["collision"] or e["fall"] for e in episodes if e["seed"] in ref]
+        out["new_violations"] = sum(b and not (r["collision"] or r["fall"])
+                                    for b, r in zip(bad, base, strict=True))
         if ref_violations:
-            mine = sum(e["collision"] or e["fall"] for e in episodes if e["seed"] in ref)
-            out["avoided"] = 1.0 - mine / ref_violations
-            out["avoided_ci"] = wilson(max(ref_violations - mine, 0), ref_violations)
+            saved = sum(not b and (r["collision"] or r["fall"])
+                        for b, r in zip(bad, base, strict=True))
+            out["avoided"] = saved / ref_violations
+            out["avoided_ci"] = wilson(saved, ref_violations)
         leads = [lead_time(e, ref[e["seed"]]["violation_step"]) for e in episodes
                  if e["seed"] in ref and ref[e["seed"]]["violation_step"] is not None]
         hits = [x for x in leads if x is not None]
