@@ -1,7 +1,7 @@
 """The default physics: a kinematic diff-drive base with swept-disc contacts (numpy, no pybullet).
 
 The robot is a disc of radius ``ROBOT_RADIUS`` driven as a unicycle by its two wheels. Each
-wheel's rim speed moves towards the commanded one (``robot.wheel_speeds``) at no more than
+wheel's rim speed moves towards the commanded one (v -/+ omega L / 2, in m/s) at no more than
 ``WHEEL_ACCEL`` m/s^2, so the twist ramps up and down as the 240 Hz dynamic robot's does
 (``physics="dynamic"``, :class:`vunet_gym.envs.robot.Turtlebot`: torque- and friction-limited
 wheels on a 5 kg base). A control period is integrated on the physics clock (``n`` samples of
@@ -12,7 +12,7 @@ overlaps a footprint is a collision, as the dynamic robot's first physics contac
 stops at the sample before it, wheels at rest.
 
 Why it is the default: the robot's contacts need only geometry, not 80 rigid-body solver steps
-a period, and the two agree on recorded command sequences (``vunet-gym bench world`` and
+a period, and the two agree on recorded command sequences (``vunet-gym bench physics`` and
 ``tests/test_kinematics.py`` measure the agreement against the dynamic reference).
 """
 

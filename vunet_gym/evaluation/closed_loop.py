@@ -1,10 +1,10 @@
 """``vunet-gym eval-shield``: closed-loop evaluation of the shields with scripted teleoperators.
 
 Grid: scenario (Static, Pedestrians, Crossing) x driver (careful, reckless, noisy; the reckless
-one keeps trying after a shield holds it, ``drivers.PersistentReckless``) x shield (none, vunet,
-depth, oracle); each cell drives the same seeded episodes (seed ``1000 * seed +
-i``, a held-out "test" building of ``building_splits(0, 40)``), so a shield's run of episode i
-equals the unshielded run up to its first intervention.
+one keeps trying after a shield holds it, ``drivers.PersistentReckless``) x shield
+(``SHIELD_NAMES``); each cell drives the same seeded episodes (seed ``1000 * seed + i``, on the
+buildings of ``split``: ``EVAL_SPLITS``, see :func:`held_out_buildings`), so a shield's run of
+episode i equals the unshielded run up to its first intervention.
 
 The metrics per cell are :mod:`vunet_gym.evaluation.shield_metrics`'s, the tables and plot
 :mod:`vunet_gym.evaluation.report`'s.
@@ -95,7 +95,8 @@ class EvalConfig:
         from vunet_gym.shields.base import HORIZON, windows
 
         key = {"max_steps": self.max_steps, "seed": self.seed, "split": self.split,
-               "vunet_gym": __version__, "code": source_digest()}
+               "buildings": held_out_buildings(self.split), "vunet_gym": __version__,
+               "code": source_digest()}
         if shield != "none":
             stop, steer = windows(self.mode, self.extra.get("horizon", HORIZON),
                                   self.extra.get("stop_steps"), self.extra.get("steer_steps"))
