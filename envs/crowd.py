@@ -78,27 +78,21 @@ def _point_seg(p: np.ndarray, a: np.ndarray, d: np.ndarray, inv_dd: np.ndarray):
 
     Returns ``(dx, dy, dist)``, each (K, N): ``(dx, dy) = p - closest point``.
     """
-    apx = p[:, 0:1] - a[:, 0]
-    apy = p[:, 1:2] - a[:, 1]
-    t = (apx * d[:, 0] + apy * d[:, 1]) * inv_dd
-    np.maximum(t, 0.0, out=t)
-    np.minimum(t, 1.0, out=t)
-    dx = apx - t * d[:, 0]
-    dy = apy - t * d[:, 1]
-    return dx, dy, np.sqrt(dx * dx + dy * dy)
+    return _seg_offsets(p[:, 0:1], p[:, 1:2], a[:, 0], a[:, 1], d[:, 0], d[:, 1], inv_dd)
+
+
+def _seg_offsets(px, py, ax, ay, dx, dy, inv_dd):
+    """Element-wise ``(ex, ey, dist)`` from points (px, py) to segments a + t d, t in [0, 1]
+    (any broadcastable shapes; ``inv_dd`` = 1 / |d|^2, 0 for a point segment):
+    ``(ex, ey) = point - closest point``."""
+    apx, apy = px - ax, py - ay
+    t = np.minimum(np.maximum((apx * dx + apy * dy) * inv_dd, 0.0), 1.0)
+    ex, ey = apx - t * dx, apy - t * dy
+    return ex, ey, np.sqrt(ex * ex + ey * ey)
 
 
 def _cross(ax, ay, bx, by):
     return ax * by - ay * bx
-
-
-def _point_seg_dist(px, py, ax, ay, dx, dy, inv_dd):
-    """Element-wise distance from points (px, py) to segments a + t d, t in [0, 1] (any
-    broadcastable shapes; ``inv_dd`` = 1 / |d|^2, 0 for a point segment)."""
-    apx, apy = px - ax, py - ay
-    t = np.minimum(np.maximum((apx * dx + apy * dy) * inv_dd, 0.0), 1.0)
-    ex, ey = apx - t * dx, apy - t * dy
-    return np.sqrt(ex * ex + ey * ey)
 
 
 def _inv_sq(dx, dy):
@@ -119,10 +113,10 @@ def _pair_dist(p0: np.ndarray, p1: np.ndarray, a: np.ndarray, b: np.ndarray) -> 
     hit = (c1 * c2 < 0) & (c3 * c4 < 0)
     inv_ss, inv_rr = _inv_sq(sx, sy), _inv_sq(rx, ry)
     dist = np.minimum(
-        np.minimum(_point_seg_dist(p0[..., 0], p0[..., 1], a[..., 0], a[..., 1], sx, sy, inv_ss),
-                   _point_seg_dist(p1[..., 0], p1[..., 1], a[..., 0], a[..., 1], sx, sy, inv_ss)),
-        np.minimum(_point_seg_dist(a[..., 0], a[..., 1], p0[..., 0], p0[..., 1], rx, ry, inv_rr),
-                   _point_seg_dist(b[..., 0], b[..., 1], p0[..., 0], p0[..., 1], rx, ry, inv_rr)))
+        np.minimum(_seg_offsets(p0[..., 0], p0[..., 1], a[..., 0], a[..., 1], sx, sy, inv_ss)[2],
+                   _seg_offsets(p1[..., 0], p1[..., 1], a[..., 0], a[..., 1], sx, sy, inv_ss)[2]),
+        np.minimum(_seg_offsets(a[..., 0], a[..., 1], p0[..., 0], p0[..., 1], rx, ry, inv_rr)[2],
+                   _seg_offsets(b[..., 0], b[..., 1], p0[..., 0], p0[..., 1], rx, ry, inv_rr)[2]))
     return np.where(hit, 0.0, dist)
 
 
