@@ -1,7 +1,7 @@
 """The default physics: a kinematic diff-drive base with swept-disc contacts (numpy, no pybullet).
 
 The robot is a disc of radius ``ROBOT_RADIUS`` driven as a unicycle by its two wheels. Each
-wheel's rim speed moves towards the commanded one (v -/+ omega L / 2, in m/s) at no more than
+wheel's rim speed moves towards the commanded one (:func:`rim_speeds`) at no more than
 ``WHEEL_ACCEL`` m/s^2, so the twist ramps up and down as the 240 Hz dynamic robot's does
 (``physics="dynamic"``, :class:`vunet_gym.envs.robot.Turtlebot`: torque- and friction-limited
 wheels on a 5 kg base). A control period is integrated on the physics clock (``n`` samples of
@@ -32,11 +32,17 @@ from vunet_gym.envs.constants import (
     WHEEL_SEPARATION,
 )
 
-__all__ = ["WHEEL_ACCEL", "BoxContacts", "KinematicTurtlebot"]
+__all__ = ["WHEEL_ACCEL", "BoxContacts", "KinematicTurtlebot", "rim_speeds"]
 
 WHEEL_ACCEL = 3.5
 """Largest change of a wheel's rim speed, m/s^2: the value whose one-period poses come closest to
 the dynamic robot's on recorded command sequences (its wheels gain 3.5-4.3 m/s^2 from rest)."""
+
+
+def rim_speeds(v: float, omega: float) -> tuple[float, float]:
+    """(left, right) wheel rim speeds in m/s for a twist (v m/s, omega rad/s)."""
+    half = omega * WHEEL_SEPARATION / 2
+    return v - half, v + half
 
 
 class BoxContacts:
@@ -116,8 +122,7 @@ class KinematicTurtlebot:
 
     def set_twist(self, v: float, omega: float) -> None:
         """Command the twist (v m/s forward, omega rad/s counter-clockwise) until changed."""
-        half = omega * WHEEL_SEPARATION / 2
-        self._target = np.array([v - half, v + half])
+        self._target = np.array(rim_speeds(v, omega))
 
     def pose(self) -> np.ndarray:
         """(3,) [x m, y m, yaw rad], yaw wrapped to (-pi, pi]."""

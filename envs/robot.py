@@ -24,6 +24,7 @@ from vunet_gym.envs.constants import (
     WHEEL_SEPARATION,
 )
 from vunet_gym.envs.constants import ROBOT_RADIUS as RADIUS
+from vunet_gym.envs.kinematics import rim_speeds
 
 __all__ = ["CAMERA_HEIGHT", "RADIUS", "V_MAX", "W_MAX", "WHEEL_RADIUS", "WHEEL_SEPARATION",
            "Turtlebot", "wheel_speeds"]
@@ -33,8 +34,8 @@ _WHEEL_TORQUE = 2.0  # N m per wheel
 
 def wheel_speeds(v: float, omega: float) -> tuple[float, float]:
     """(left, right) wheel angular velocities in rad/s for a twist (m/s, rad/s)."""
-    half = omega * WHEEL_SEPARATION / 2
-    return (v - half) / WHEEL_RADIUS, (v + half) / WHEEL_RADIUS
+    left, right = rim_speeds(v, omega)
+    return left / WHEEL_RADIUS, right / WHEEL_RADIUS
 
 
 class Turtlebot:
