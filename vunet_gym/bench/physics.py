@@ -93,12 +93,13 @@ def _record(world: type, building: int, style: str, steps: int, seed: int,
             action = np.asarray(driver(env), np.float64)
             twin.set_state((env.pose, robot.rim_speeds(), np.zeros(2)))
             twin.set_twist(*env._check_action(action))
-            gap = float(twin.contacts.gaps(twin.path()[0][:, :2], ROBOT_RADIUS).min(initial=1.0))
+            path = twin.path()[0]
             kin_hit = twin.advance()
             _, _, terminated, truncated, info = env.step(action)
             _compare(agree, env, hits[-1], kin_hit, twin.pose())
-            if hits[-1] and not kin_hit:
-                agree.missed_gaps_m.append(gap)
+            if hits[-1] and not kin_hit:  # how near the kinematic disc came
+                gaps = twin.contacts.gaps(path[:, :2], ROBOT_RADIUS)
+                agree.missed_gaps_m.append(float(gaps.min(initial=1.0)))
             if terminated or truncated:
                 break
         return _end(info)
