@@ -13,12 +13,12 @@ ground-truth traversability, free-space sampling and the top-down map.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
 
-from vunet_gym.envs.textures import Material, random_material
+from vunet_gym.envs.textures import PATTERNS, Material, random_material
 
 GRID_RES = 0.05
 FREE, OBSTACLE, DROP = 0, 1, 2
@@ -75,6 +75,24 @@ class Room:
     floor_material: int
 
 
+@dataclass(frozen=True)
+class Light:
+    """TinyRenderer's lighting of a building: the direction towards the light (world frame)
+    and the ambient and diffuse coefficients."""
+
+    direction: tuple[float, float, float]
+    ambient: float
+    diffuse: float
+
+
+DEFAULT_LIGHT = Light((0.4, 0.25, 1.0), 0.6, 0.45)
+LOOKS = ("default", "varied")
+"""How a building's surfaces look (``generate_building``): "default", the evaluation's world; or
+"varied", for training data: the same geometry, but every room's floor, every wall piece and
+every furniture piece drawn from every pattern (so walls may look like floors and floors like
+walls, and a doorway's two floors rarely match), rugs on some floors, and its own lighting."""
+
+
 @dataclass
 class BuildingPlan:
     """Everything needed to build, query and draw one building."""
@@ -91,6 +109,8 @@ class BuildingPlan:
     pit_material: int
     grid: np.ndarray = field(repr=False)
     clearance: np.ndarray = field(repr=False)
+    rugs: list[Room] = field(default_factory=list)  # floor patches over rooms (varied looks)
+    light: Light = field(default_factory=lambda: DEFAULT_LIGHT)
     _free: dict[float, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict, repr=False,
                                                               compare=False)
 
@@ -333,10 +353,13 @@ def _add_furniture(lay: _Layout, width: float, depth: float, drops: list[Drop]) 
                 keep_out |= test
 
 
-def generate_building(seed: int) -> BuildingPlan:
-    """Generate the building for location ``seed`` (deterministic in ``seed``)."""
+def generate_building(seed: int, looks: str = "default") -> BuildingPlan:
+    """Generate the building for location ``seed`` (deterministic in ``seed`` and ``looks``,
+    one of ``LOOKS``; the geometry depends on ``seed`` alone)."""
     if not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"building seed must be a non-negative int, got {seed!r}")
+    if looks not in LOOKS:
+        raise ValueError(f"looks must be one of {LOOKS}, got {looks!r}")
     lay = _Layout(int(seed))
     width = float(lay.snap(9.0, 15.0))
     depth = float(lay.snap(7.0, 11.0))
@@ -354,5 +377,32 @@ def generate_building(seed: int) -> BuildingPlan:
     ceiling = lay.material(("plaster", "tiles"))
     pit = lay.material(("plaster", "tiles", "carpet"), darken=0.45)
     grid = _rasterize(width, depth, lay.boxes, drops)
-    return BuildingPlan(int(seed), width, depth, height, lay.rooms, lay.boxes, drops,
+    plan = BuildingPlan(int(seed), width, depth, height, lay.rooms, lay.boxes, drops,
                         lay.materials, ceiling, pit, grid, _clearance(grid))
+    return _vary_looks(plan) if looks == "varied" else plan
+
+
+def _vary_looks(plan: BuildingPlan) -> BuildingPlan:
+    """``plan`` with the "varied" looks of ``LOOKS``, drawn from their own generator (seeded by
+    the building), so the geometry and the obstacles are those of the default looks."""
+    lay = _Layout(0)
+    lay.rng = np.random.default_rng([plan.seed, 1])
+    lay.materials = list(plan.materials)
+    rooms = [replace(r, floor_material=lay.material(PATTERNS)) for r in plan.rooms]
+    furniture = {m: lay.material(PATTERNS) for m in sorted({b.material for b in plan.boxes
+                                                            if b.kind != "wall"})}
+    boxes = [replace(b, material=lay.material(PATTERNS) if b.kind == "wall"
+                     else furniture[b.material]) for b in plan.boxes]
+    rugs = []
+    for r in rooms:
+        sx, sy = lay.rng.uniform(0.8, 2.5, 2)
+        if lay.rng.random() < 0.4 and r.x1 - r.x0 > sx + 0.4 and r.y1 - r.y0 > sy + 0.4:
+            x0 = float(lay.rng.uniform(r.x0 + 0.2, r.x1 - sx - 0.2))
+            y0 = float(lay.rng.uniform(r.y0 + 0.2, r.y1 - sy - 0.2))
+            rugs.append(Room(x0, y0, x0 + sx, y0 + sy, lay.material(("carpet", "tiles", "wood"))))
+    sun = lay.rng.normal(0.0, 1.0, 3)
+    sun[2] = abs(sun[2]) + 0.5  # from above
+    light = Light(tuple(float(c) for c in sun / np.linalg.norm(sun)),
+                  float(lay.rng.uniform(0.45, 0.75)), float(lay.rng.uniform(0.3, 0.6)))
+    return replace(plan, rooms=rooms, boxes=boxes, materials=lay.materials, rugs=rugs,
+                   light=light, ceiling_material=lay.material(PATTERNS), _free={})

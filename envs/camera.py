@@ -253,6 +253,13 @@ class Camera:
             lightDiffuseCoeff=0.45, lightSpecularCoeff=0.0)
         self._atlases: dict[tuple[str, ...], tuple[_Atlas | None, _Atlas | None]] = {}
 
+    def set_lighting(self, direction: tuple[float, float, float], ambient: float,
+                     diffuse: float) -> None:
+        """Light the following renders from ``direction`` (towards the light, world frame)
+        with TinyRenderer's ambient and diffuse coefficients."""
+        self._render_kwargs.update(lightDirection=list(direction), lightAmbientCoeff=ambient,
+                                   lightDiffuseCoeff=diffuse)
+
     def _view_samples(self, name: str) -> tuple[np.ndarray, np.ndarray]:
         if name in ("fisheye", _RANGE_VIEW):
             return fisheye_directions(self.fisheye_size, self.fov_deg)

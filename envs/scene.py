@@ -98,20 +98,32 @@ def _box_quads(box: Box, skip_bottom: bool) -> list[tuple]:
     return quads
 
 
-def _floor_rects(plan: BuildingPlan) -> list[tuple[int, tuple[float, float, float, float]]]:
-    """(material, rect) floor pieces: every room minus the drop-offs."""
+Rect = tuple[float, float, float, float]  # x0, y0, x1, y1, metres
+
+
+def _cut(pieces: list[tuple[int, Rect]], hole: Rect) -> list[tuple[int, Rect]]:
+    """(material, rect) ``pieces`` minus the rectangle ``hole``."""
+    h0, g0, h1, g1 = hole
+    out = []
+    for mat, (x0, y0, x1, y1) in pieces:
+        if h1 <= x0 or x1 <= h0 or g1 <= y0 or y1 <= g0:
+            out.append((mat, (x0, y0, x1, y1)))
+            continue
+        cx0, cx1 = max(x0, h0), min(x1, h1)
+        parts = [(x0, y0, cx0, y1), (cx1, y0, x1, y1),
+                 (cx0, y0, cx1, max(y0, g0)), (cx0, min(y1, g1), cx1, y1)]
+        out += [(mat, q) for q in parts if q[2] - q[0] > 1e-6 and q[3] - q[1] > 1e-6]
+    return out
+
+
+def _floor_rects(plan: BuildingPlan) -> list[tuple[int, Rect]]:
+    """(material, rect) floor pieces: every room with its rugs laid in, minus the drop-offs."""
     pieces = [(r.floor_material, (r.x0, r.y0, r.x1, r.y1)) for r in plan.rooms]
+    for rug in plan.rugs:
+        pieces = _cut(pieces, (rug.x0, rug.y0, rug.x1, rug.y1))
+        pieces.append((rug.floor_material, (rug.x0, rug.y0, rug.x1, rug.y1)))
     for d in plan.drops:
-        out = []
-        for mat, (x0, y0, x1, y1) in pieces:
-            if d.x1 <= x0 or x1 <= d.x0 or d.y1 <= y0 or y1 <= d.y0:
-                out.append((mat, (x0, y0, x1, y1)))
-                continue
-            cx0, cx1 = max(x0, d.x0), min(x1, d.x1)
-            parts = [(x0, y0, cx0, y1), (cx1, y0, x1, y1),
-                     (cx0, y0, cx1, max(y0, d.y0)), (cx0, min(y1, d.y1), cx1, y1)]
-            out += [(mat, q) for q in parts if q[2] - q[0] > 1e-6 and q[3] - q[1] > 1e-6]
-        pieces = out
+        pieces = _cut(pieces, (d.x0, d.y0, d.x1, d.y1))
     return pieces
 
 

@@ -17,7 +17,7 @@ import numpy as np
 from vunet_gym.files import cache_dir
 from vunet_gym.media import write_png
 
-PATTERNS = ("plaster", "brick", "panels", "tiles", "wood", "carpet")
+PATTERNS = ("plaster", "brick", "panels", "tiles", "wood", "carpet", "concrete")
 TILE_M = 1.0
 _SIZE = 64
 
@@ -58,6 +58,10 @@ def _pattern(pattern: str, rng: np.random.Generator) -> np.ndarray:
         f = np.where((yy % 16) == 0, 0.6, 1.0 + grain)
     elif pattern == "carpet":
         f = 1.0 + 0.1 * noise
+    elif pattern == "concrete":  # coarse blotches, fine speckle and a few cast joints
+        blotch = cv2.GaussianBlur(rng.normal(0.0, 1.0, (s, s)).astype(np.float32), (0, 0), 8.0)
+        speckle = rng.normal(0.0, 0.04, (s, s))
+        f = np.where((xx % 64 == 0) | (yy % 64 == 0), 0.7, 1.0 + 0.5 * blotch + speckle)
     else:
         raise ValueError(f"unknown texture pattern {pattern!r}; valid: {PATTERNS}")
     return np.asarray(f, np.float32)

@@ -42,6 +42,11 @@ the physics clock (:mod:`vunet_gym.envs.kinematics`); ``"dynamic"`` steps pybull
 robot at ``physics_hz`` (240 Hz), the reference the kinematic one is checked against
 (``vunet-gym bench physics``). People, falls and every picture are the same in both.
 
+## Looks
+``config["looks"]``: ``"default"``, the buildings every evaluation drives; ``"varied"``, the
+same buildings (the same geometry, obstacles and labels) with every surface, rugs and the
+lighting drawn anew (:data:`vunet_gym.envs.building.LOOKS`), for training data.
+
 ## Ground-truth traversability
 ``traversable``: the robot's footprint swept ``traversable_lookahead`` m straight ahead is free
 of obstacles, drop-offs and people; defined in :mod:`vunet_gym.envs.traversability`.
@@ -59,7 +64,7 @@ import pybullet as p
 from gymnasium import spaces
 
 from vunet_gym.envs import robot as rb
-from vunet_gym.envs.building import DROP, BuildingPlan, generate_building
+from vunet_gym.envs.building import DROP, LOOKS, BuildingPlan, generate_building
 from vunet_gym.envs.camera import Camera, fisheye_directions
 from vunet_gym.envs.constants import CONTROL_HZ, PHYSICS_HZ
 from vunet_gym.envs.crowd import PERSON_RADIUS, Crowd
@@ -84,6 +89,7 @@ def default_config() -> dict[str, Any]:
         "depth": False,  # add obs["depth"], the Kinect-like forward depth image
         "floor_labels": False,  # add info["floor"], the front lens's drivable-floor label
         "physics": "kinematic",  # kinematic (swept-disc contacts) | dynamic (240 Hz rigid bodies)
+        "looks": "default",  # the buildings' surfaces: default | varied (envs.building.LOOKS)
         "control_hz": CONTROL_HZ,
         "physics_hz": PHYSICS_HZ,  # the physics clock: dynamic steps / kinematic contact samples
         "goal_distance": (3.0, 8.0),  # metres, range the goal is drawn from
@@ -131,6 +137,8 @@ class WorldEnv(gym.Env):
                              f"{cfg['control_hz']}")
         if cfg["physics"] not in PHYSICS:
             raise ValueError(f"physics must be one of {PHYSICS}, got {cfg['physics']!r}")
+        if cfg["looks"] not in LOOKS:
+            raise ValueError(f"looks must be one of {LOOKS}, got {cfg['looks']!r}")
         if cfg["image_view"] not in (*IMAGE_VIEWS, None):
             raise ValueError(f"image_view must be one of {IMAGE_VIEWS} or None, got "
                              f"{cfg['image_view']!r}")
@@ -189,8 +197,10 @@ class WorldEnv(gym.Env):
         if dynamic:
             p.setGravity(0, 0, -9.81, physicsClientId=self.client)
             p.setTimeStep(1.0 / self.config["physics_hz"], physicsClientId=self.client)
-        self.plan = generate_building(seed)
+        self.plan = generate_building(seed, self.config["looks"])
         self.scene = build_scene(self.plan, self.client, collisions=dynamic)
+        light = self.plan.light
+        self.camera.set_lighting(light.direction, light.ambient, light.diffuse)
         if dynamic:
             self.robot = rb.Turtlebot(self.client, 1.0, 1.0, 0.0, obstacles=self.scene.solids,
                                       substeps=self._substeps)

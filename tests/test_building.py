@@ -4,7 +4,7 @@ import cv2
 import numpy as np
 import pytest
 
-from vunet_gym.envs.building import DROP, FREE, OBSTACLE, generate_building
+from vunet_gym.envs.building import DEFAULT_LIGHT, DROP, FREE, OBSTACLE, generate_building
 from vunet_gym.envs.robot import RADIUS
 
 
@@ -56,3 +56,30 @@ def test_segments_outline_every_box_and_drop():
 def test_bad_seed_raises():
     with pytest.raises(ValueError, match="seed"):
         generate_building(-1)
+
+
+def test_varied_looks_repaint_the_same_building():
+    plans = [(generate_building(s), generate_building(s, "varied")) for s in range(10)]
+    for plain, varied in plans:
+        assert np.array_equal(plain.grid, varied.grid) and plain.drops == varied.drops
+        assert [b.center for b in plain.boxes] == [b.center for b in varied.boxes]
+        assert varied.light != plain.light == DEFAULT_LIGHT
+        assert varied.light.direction[2] > 0, "lit from above"
+        for r in varied.rugs:
+            assert any(q.x0 <= r.x0 < r.x1 <= q.x1 and q.y0 <= r.y0 < r.y1 <= q.y1
+                       for q in varied.rooms), "a rug lies inside one room"
+    assert generate_building(4, "default").materials == plans[4][0].materials
+    floors = {v.materials[r.floor_material].pattern for _, v in plans for r in v.rooms}
+    walls = {v.materials[b.material].pattern for _, v in plans for b in v.boxes
+             if b.kind == "wall"}
+    assert {"brick", "panels", "concrete"} <= floors, "floors that look like walls"
+    assert {"wood", "carpet"} <= walls, "walls that look like floors"
+    assert sum(len(v.rugs) > 0 for _, v in plans) >= 3
+    one = plans[0][1]
+    wall_mats = [b.material for b in one.boxes if b.kind == "wall"]
+    assert len(set(wall_mats)) == len(wall_mats), "every wall piece its own material"
+
+
+def test_unknown_looks_raise():
+    with pytest.raises(ValueError, match="looks must be one of"):
+        generate_building(1, "shiny")

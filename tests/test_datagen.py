@@ -127,6 +127,22 @@ def test_the_physics_is_a_run_setting_and_unrecorded_files_are_dynamic(tmp_path)
     assert s["skipped"] == 1
 
 
+def test_varied_looks_change_the_pictures_not_the_labels(tmp_path):
+    out = str(tmp_path)
+    for looks, folder in (("default", "a"), ("varied", "b")):
+        generate(GenConfig("gs2", os.path.join(out, folder), episodes=1, steps=4, buildings=4,
+                           looks=looks), progress=False)
+    a, b = (os.path.join(out, f, "gs2", "gs2_00000.h5") for f in "ab")
+    assert read_episode_attrs(b)["looks"] == "varied"
+    with h5py.File(a) as fa, h5py.File(b) as fb:
+        assert np.array_equal(fa["floor"][:], fb["floor"][:])
+        assert np.array_equal(fa["pose"][:], fb["pose"][:])
+        assert np.abs(fa["images"][:].astype(int) - fb["images"][:]).mean() > 10
+    with pytest.raises(ValueError, match="looks default there, varied now"):
+        generate(GenConfig("gs2", os.path.join(out, "a"), episodes=1, steps=4, buildings=4,
+                           looks="varied"), progress=False)
+
+
 def test_the_evaluation_pool_s_run_seed_makes_no_data(tmp_path):
     with pytest.raises(ValueError, match="evaluation pool"):
         generate(GenConfig("gs3", str(tmp_path), episodes=1, steps=3, seed=45), progress=False)

@@ -48,7 +48,7 @@ def _generate(args: argparse.Namespace) -> None:
 
     episodes = args.episodes or DEFAULT_EPISODES[args.kind]
     cfg = GenConfig(args.kind, args.out, episodes, args.steps, args.seed, args.buildings,
-                    args.depth, args.physics)
+                    args.depth, args.physics, args.looks)
     workers = args.workers or (2 if args.backend == "local" else None)
     s = generate(cfg, workers=workers, splits=tuple(args.splits.split(",")),
                  overwrite=args.overwrite, backend=args.backend, address=args.ray_address)
@@ -207,6 +207,10 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("--physics", choices=["kinematic", "dynamic"], default="kinematic",
                      help="the world's physics: kinematic (default; swept-disc contacts) or "
                      "dynamic (the 240 Hz rigid-body reference)")
+    gen.add_argument("--looks", choices=["default", "varied"], default="default",
+                     help="the buildings' surfaces: default (the evaluation's) or varied (the "
+                     "same buildings with every floor, wall and furniture piece, rugs and the "
+                     "lighting drawn anew: domain randomization for training data)")
     gen.add_argument("--depth", action="store_true", help="also store the Kinect-like depth "
                      "(reruns episodes stored without it; their images come out identical)")
     gen.add_argument("--splits", default="train,val,test",

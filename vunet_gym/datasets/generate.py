@@ -35,7 +35,9 @@ lens's drivable-floor label (:func:`vunet_gym.envs.traversability.floor_label`),
 ``collision`` / ``fall`` (T,) bool (True on the frame at which the robot is in collision / over
 a drop-off; the episode ends there, and that last frame's twists are 0), optionally ``depth``
 (T,60,80) float16 metres; attributes ``building``, ``split``, ``kind``, ``dt``, ``seed``,
-``index``, and the run's ``steps`` and ``buildings``. Files are written to a temporary name and
+``index``, and the run's ``steps``, ``buildings``, ``physics`` and ``looks`` (``--looks
+varied``: the same buildings with every surface and the lighting drawn anew,
+:data:`~vunet_gym.envs.building.LOOKS`). Files are written to a temporary name and
 renamed, so a killed run leaves only whole files; a rerun skips finished episodes.
 ``DIR/manifest.json`` lists them all.
 
@@ -79,12 +81,14 @@ class GenConfig:
     buildings: int = 40
     depth: bool = False
     physics: str = "kinematic"  # the world's physics (WorldEnv config "physics")
+    looks: str = "default"  # the buildings' surfaces (WorldEnv config "looks")
 
     def run_settings(self) -> dict[str, int | str]:
         """What an episode file records of its run and a resumed run must match: ``steps``,
-        ``buildings`` (the pool, which picks episode i's building) and ``physics``. Kind, seed
-        and index are in the file's path."""
-        return {"steps": self.steps, "buildings": self.buildings, "physics": self.physics}
+        ``buildings`` (the pool, which picks episode i's building), ``physics`` and ``looks``.
+        Kind, seed and index are in the file's path."""
+        return {"steps": self.steps, "buildings": self.buildings, "physics": self.physics,
+                "looks": self.looks}
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
@@ -110,7 +114,8 @@ def _make_env(cfg: GenConfig):
     from vunet_gym.envs.world_env import CrossingEnv, PedestriansEnv, StaticEnv
 
     cls = {"Static": StaticEnv, "Pedestrians": PedestriansEnv, "Crossing": CrossingEnv}
-    env = cls[_ENV[cfg.kind]](depth=cfg.depth, floor_labels=True, physics=cfg.physics)
+    env = cls[_ENV[cfg.kind]](depth=cfg.depth, floor_labels=True, physics=cfg.physics,
+                              looks=cfg.looks)
     if cfg.kind in _SHIELDED:
         from vunet_gym.shields import make_shield
 
@@ -118,7 +123,8 @@ def _make_env(cfg: GenConfig):
     return env
 
 
-_UNRECORDED = {"physics": "dynamic"}  # what files that do not record a setting were made with
+_UNRECORDED = {"physics": "dynamic", "looks": "default"}
+"""What files that do not record a setting were made with."""
 _worker_env: dict = {}
 
 
@@ -265,7 +271,7 @@ def read_episode_attrs(path: str) -> dict:
                 if f[key].shape[0] != n:
                     raise OSError(f"dataset {key!r} has {f[key].shape[0]} frames, images {n}")
             made = {k: int(f.attrs[k]) if k in f.attrs else None for k in ("steps", "buildings")}
-            made["physics"] = str(f.attrs.get("physics", _UNRECORDED["physics"]))
+            made |= {k: str(f.attrs.get(k, v)) for k, v in _UNRECORDED.items()}
             return {"building": int(f.attrs["building"]), "split": str(f.attrs["split"]),
                     "kind": str(f.attrs["kind"]), "frames": int(n), "depth": "depth" in f,
                     "collision": bool(f["collision"][:].any()), "fall": bool(f["fall"][:].any()),
