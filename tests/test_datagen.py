@@ -143,9 +143,11 @@ def test_varied_looks_change_the_pictures_not_the_labels(tmp_path):
                            looks="varied"), progress=False)
 
 
-def test_the_evaluation_pool_s_run_seed_makes_no_data(tmp_path):
-    with pytest.raises(ValueError, match="evaluation pool"):
-        generate(GenConfig("gs3", str(tmp_path), episodes=1, steps=3, seed=45), progress=False)
+def test_the_closed_loop_pools_run_seeds_make_no_data(tmp_path):
+    for seed, pool in ((45, "evaluation pool"), (46, "tuning pool")):
+        with pytest.raises(ValueError, match=pool):
+            generate(GenConfig("gs3", str(tmp_path), episodes=1, steps=3, seed=seed),
+                     progress=False)
 
 
 def test_runs_of_two_seeds_share_a_directory(tmp_path):

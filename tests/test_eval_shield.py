@@ -227,10 +227,11 @@ def test_the_evaluation_pool_is_disjoint_from_every_data_set_and_tuning_building
     from vunet_gym.datasets.splits import building_splits
     from vunet_gym.evaluation.closed_loop import held_out_buildings
 
-    pool = held_out_buildings("pool")
-    assert len(pool) == len(set(pool)) >= 50
+    pool, tune = held_out_buildings("pool"), held_out_buildings("tune")
+    assert len(pool) == len(set(pool)) >= 50 and len(tune) == len(set(tune)) >= 50
+    assert not set(pool) & set(tune)
     used = set().union(*(building_splits(seed, 40) for seed in range(3)))  # make_data.sh's pools
-    assert not used & set(pool)
+    assert not used & set(pool) and not used & set(tune)
     assert set(held_out_buildings("val")) <= used and set(held_out_buildings("test")) <= used
     with pytest.raises(ValueError, match="split must be one of"):
         held_out_buildings("train")

@@ -117,6 +117,7 @@ def _teleop(args: argparse.Namespace) -> None:
 def add_shield_commands(sub: argparse._SubParsersAction) -> None:
     """Register the shield subcommands (eval-shield, train-rl, teleop) on ``sub``."""
     from vunet_gym.cli.main import add_backend_arguments
+    from vunet_gym.datasets.splits import EVAL_SPLITS
     from vunet_gym.envs.drivers import EVAL_STYLES as DRIVERS
     from vunet_gym.envs.registration import SCENARIOS
     from vunet_gym.evaluation.closed_loop import SHIELD_NAMES
@@ -143,11 +144,11 @@ def add_shield_commands(sub: argparse._SubParsersAction) -> None:
                     help="control periods of 1/3 s per episode (default: 150 = 50 s)")
     ev.add_argument("--seed", type=int, default=0,
                     help="episode i uses seed 1000 * SEED + i (default: 0)")
-    ev.add_argument("--split", choices=("pool", "test", "val"), default="test",
+    ev.add_argument("--split", choices=EVAL_SPLITS, default="test",
                     help="buildings to drive: pool, the 60 buildings no data set or tuning uses "
-                    "(for reported figures); test, the default data sets' 6 held-out buildings; "
-                    "or val, their validation buildings, for choosing shield parameters "
-                    "(default: test)")
+                    "(for reported figures); tune, 60 other such buildings, for choosing "
+                    "shield parameters; test, the default data sets' 6 held-out buildings; or "
+                    "val, their 6 validation buildings (default: test)")
     ev.add_argument("--mode", choices=("multipath", "early_warning"), default="multipath",
                     help="shield mode (default: multipath)")
     ev.add_argument("--p-min", type=float, default=None, help="traversable-probability "

@@ -31,7 +31,7 @@ from tqdm import tqdm
 
 from vunet_gym import __version__
 from vunet_gym.backends import make_backend, require_dir
-from vunet_gym.datasets.splits import split_buildings
+from vunet_gym.datasets.splits import EVAL_SPLITS, split_buildings
 from vunet_gym.envs.drivers import EVAL_STYLES as DRIVERS
 from vunet_gym.envs.drivers import make_driver
 from vunet_gym.envs.registration import SCENARIOS
@@ -77,7 +77,7 @@ class EvalConfig:
     episodes: int = 20
     max_steps: int = 150
     seed: int = 0
-    split: str = "test"  # the buildings driven (EVAL_SPLITS): "pool", "test" or "val" (tuning)
+    split: str = "test"  # the buildings driven (EVAL_SPLITS): "pool"; "tune" or "val" (tuning)
     mode: str = "multipath"
     p_min: float | None = None  # traversable-probability threshold; None = each shield's own
     # (shields.registry.default_p_min: the paper's 0.5, FloorShield's chosen on validation)
@@ -110,14 +110,13 @@ class EvalConfig:
         return key
 
 
-EVAL_SPLITS = ("pool", "test", "val")
-
 
 def held_out_buildings(split: str = "test") -> list[int]:
     """The buildings of ``split``: "pool", the evaluation pool of 60 buildings no data set or
-    tuning uses (``datasets.splits.POOL_SEED``), for reported figures; "test" and "val", the
-    held-out buildings of the default data sets (``datasets.splits.split_buildings``); "val"
-    is for choosing shield parameters."""
+    tuning uses (``datasets.splits.POOL_SEED``), for reported figures; "tune", the tuning pool
+    of 60 other such buildings (``datasets.splits.TUNE_SEED``), for choosing shield parameters;
+    "test" and "val", the held-out buildings of the default data sets
+    (``datasets.splits.split_buildings``), "val" for choosing parameters too."""
     if split not in EVAL_SPLITS:
         raise ValueError(f"split must be one of {EVAL_SPLITS}, got {split!r}")
     return [int(b) for b in split_buildings(split)]
