@@ -110,8 +110,10 @@ class FloorShield(Shield):
 
     Args:
         env, mode, and the keyword arguments of :class:`~vunet_gym.shields.base.Shield`.
-        floornet: a :class:`FutureFloorEstimator`; None loads the shipped weights of ``mode``
-            (``FLOOR_WEIGHTS``).
+        floornet: a :class:`FutureFloorEstimator`; None loads ``weights``.
+        weights: a two-frame FloorNet's ``.safetensors`` file (e.g. one ``vunet-gym train
+            floornet-future`` wrote) for ``floornet=None``; None: the shipped weights of
+            ``mode`` (``FLOOR_WEIGHTS``).
         lookahead: metres of floor beyond each period's travel that must be free.
         p_min: the traversable-probability threshold; None: ``FLOOR_P_MIN`` of ``mode``.
         p_creep: the creep's threshold; None: ``FLOOR_P_CREEP`` of ``mode``, at most ``p_min``.
@@ -122,13 +124,14 @@ class FloorShield(Shield):
     """
 
     def __init__(self, env: gym.Env, mode: str = "multipath",
-                 floornet: FutureFloorEstimator | None = None, lookahead: float = LOOKAHEAD,
+                 floornet: FutureFloorEstimator | None = None, weights: str | None = None,
+                 lookahead: float = LOOKAHEAD,
                  p_min: float | None = None, p_creep: float | None = None,
                  keep_reach: bool = True, steer_margin: float = STEER_MARGIN,
                  **shield_kwargs: Any) -> None:
         gym.utils.RecordConstructorArgs.__init__(self, mode=mode, floornet=floornet,
-                                                 lookahead=lookahead, p_min=p_min,
-                                                 p_creep=p_creep,
+                                                 weights=weights, lookahead=lookahead,
+                                                 p_min=p_min, p_creep=p_creep,
                                                  keep_reach=keep_reach,
                                                  steer_margin=steer_margin, **shield_kwargs,
                                                  _disable_deepcopy=True)
@@ -139,8 +142,10 @@ class FloorShield(Shield):
                          **shield_kwargs)  # (refuses an unknown mode)
         if not lookahead >= 0.0:
             raise ValueError(f"lookahead must be >= 0 m, got {lookahead}")
-        self.floornet = (_pretrained("FloorNet", FLOOR_WEIGHTS[mode]) if floornet is None
-                         else floornet)
+        if weights is not None and not str(weights).endswith(".safetensors"):
+            raise ValueError(f"weights must be a .safetensors file, got {weights!r}")
+        self.floornet = (_pretrained("FloorNet", str(weights or FLOOR_WEIGHTS[mode]))
+                         if floornet is None else floornet)
         if self.floornet.steps < self.horizon + 1:
             raise ValueError(f"horizon {self.horizon} needs a FloorNet of >= {self.horizon + 1} "
                              f"maps; this one gives {self.floornet.steps}")

@@ -63,15 +63,17 @@ class TraversabilityEstimator(Protocol):
 
 
 def _pretrained(name: str, weights: str | None = None) -> Any:
-    """``vunet_gym.api.<name>.from_pretrained()`` (of the shipped ``weights`` file stem, None =
-    the default) on this machine's runtime (``vunet_gym.models.runtime.choose_runtime``), with
-    an error that says what to pass instead."""
+    """``vunet_gym.api.<name>.from_pretrained()`` (of the shipped ``weights`` file stem, or of
+    a ``.safetensors`` file of that path; None = the default) on this machine's runtime
+    (``vunet_gym.models.runtime.choose_runtime``), with an error that says what to pass
+    instead."""
     try:
         from vunet_gym.models import pretrained as api
         from vunet_gym.models.runtime import choose_runtime, on_runtime
 
         runtime = choose_runtime()
-        path = None if weights is None else api.shipped_weights(weights)
+        path = (None if weights is None else weights if weights.endswith(".safetensors")
+                else api.shipped_weights(weights))
         net = getattr(api, name).from_pretrained(path, precision=runtime.precision)
         return net if name == "VUNet" else on_runtime(net, runtime)
     except (ImportError, FileNotFoundError, OSError) as e:

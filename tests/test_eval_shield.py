@@ -235,3 +235,15 @@ def test_the_evaluation_pool_is_disjoint_from_every_data_set_and_tuning_building
     assert set(held_out_buildings("val")) <= used and set(held_out_buildings("test")) <= used
     with pytest.raises(ValueError, match="split must be one of"):
         held_out_buildings("train")
+
+
+def test_floor_cells_of_other_weights_files_are_keyed_by_that_file(tmp_path):
+    from vunet_gym.provenance import weights_digest
+
+    mine = tmp_path / "mine.safetensors"
+    mine.write_bytes(b"not the shipped net")
+    shipped = EvalConfig().cell_key("floor", float("nan"))["weights"]
+    key = EvalConfig(floor_weights=str(mine)).cell_key("floor", float("nan"))
+    assert key["weights"] == weights_digest(mine) != shipped
+    assert EvalConfig(floor_weights=str(mine)).cell_key("vunet", float("nan"))["weights"] \
+        == EvalConfig().cell_key("vunet", float("nan"))["weights"]  # only the floor shield's

@@ -138,6 +138,28 @@ def test_each_mode_loads_its_own_shipped_net():
     env.close()
 
 
+def test_the_shield_loads_a_weights_file_in_place_of_the_shipped_one(tmp_path):
+    import shutil
+
+    from vunet_gym.provenance import shipped_weights
+
+    env = gym.make("vunet_gym/Static-v0", buildings=[3], max_episode_steps=5)
+    path = tmp_path / "mine.safetensors"
+    shutil.copy(shipped_weights(FLOOR_WEIGHTS["early_warning"]), path)
+    shutil.copy(shipped_weights(FLOOR_WEIGHTS["early_warning"]).with_suffix(".json"),
+                path.with_suffix(".json"))
+    mine = FloorShield(env, mode="multipath", weights=str(path))  # the narrow net, multi-path
+    assert mine.floornet.model.config["width"] == 16
+    mine.reset(seed=0)
+    shipped = FloorShield(env, mode="early_warning")
+    obs, _ = shipped.reset(seed=0)
+    assert np.array_equal(mine.floornet.future(obs["prev_image"], obs["image"], obs["twist"]),
+                          shipped.floornet.future(obs["prev_image"], obs["image"], obs["twist"]))
+    with pytest.raises(ValueError, match="weights must be a .safetensors file"):
+        FloorShield(env, weights=str(tmp_path / "mine.pt"))
+    env.close()
+
+
 def test_each_mode_runs_at_its_own_threshold():
     """Every floor pixel at 0.75: under multi-path's 0.8 the proposal is unsafe, over early
     warning's 0.7 it passes; a p_min given overrides the mode's."""

@@ -42,6 +42,7 @@ def _eval_shield(args: argparse.Namespace) -> None:
                      shields=args.shields, episodes=args.episodes, max_steps=args.max_steps,
                      seed=args.seed, split=args.split, mode=args.mode, p_min=args.p_min,
                      depth_threshold=args.depth_threshold, fit_frames=args.fit_frames,
+                     floor_weights=args.floor_weights,
                      extra={k: v for k, v in (("stop_steps", args.stop_steps),
                                               ("steer_steps", args.steer_steps),
                                               ("p_creep", args.p_creep)) if v is not None})
@@ -163,6 +164,9 @@ def add_shield_commands(sub: argparse._SubParsersAction) -> None:
     ev.add_argument("--steer-steps", type=int, default=None,
                     help="multi-path: window p(t) .. p(t + N) a path must clear to replace an "
                     "unsafe proposal (default: the horizon, 4)")
+    ev.add_argument("--floor-weights", default=None, metavar="FILE",
+                    help="the floor shield's FloorNet-future weights (.safetensors, e.g. from "
+                    "vunet-gym train floornet-future; default: the shipped ones of --mode)")
     ev.add_argument("--depth-threshold", type=float, default=None,
                     help="depth shield corridor length in metres (default: fit on validation "
                     "buildings, cached in OUT/depth_threshold.json)")

@@ -24,6 +24,7 @@ import json
 import os
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -38,7 +39,7 @@ from vunet_gym.envs.registration import SCENARIOS
 from vunet_gym.evaluation.report import plot_results, results_markdown
 from vunet_gym.evaluation.shield_metrics import summarise
 from vunet_gym.files import locked_folder, write_json, write_text
-from vunet_gym.provenance import shipped_weights_digest, source_digest
+from vunet_gym.provenance import shipped_weights_digest, source_digest, weights_digest
 from vunet_gym.shields.floor_shield import FLOOR_WEIGHTS
 from vunet_gym.shields.registry import default_p_min, make_shielded_env
 
@@ -84,6 +85,7 @@ class EvalConfig:
     depth_threshold: float | None = None  # metres; None = fit on validation buildings
     fit_frames: int = 600
     extra: dict[str, Any] = field(default_factory=dict)  # more Shield kwargs (horizon, ...)
+    floor_weights: str | None = None  # the floor shield's FloorNet file; None = the shipped one
 
     def shield_p_min(self, shield: str) -> float:
         """The threshold ``shield`` runs at: ``p_min``, else the shield's default."""
@@ -105,7 +107,9 @@ class EvalConfig:
         if shield == "depth":
             key["threshold"] = depth_threshold
         if shield in SCORER_OF:
-            key["weights"] = shipped_weights_digest(SCORER_OF[shield])
+            key["weights"] = (weights_digest(Path(self.floor_weights))
+                              if shield == "floor" and self.floor_weights
+                              else shipped_weights_digest(SCORER_OF[shield]))
             key |= learned_runtime()
         return key
 
@@ -206,6 +210,8 @@ def run_cell(cfg: EvalConfig, scenario: str, driver: str, shield: str,
                   else {})
         if shield == "depth":
             kwargs["threshold"] = depth_threshold
+        if shield == "floor" and cfg.floor_weights:
+            kwargs["weights"] = cfg.floor_weights
         env = make_shielded_env(scenario, shield, cfg.max_steps, held_out_buildings(cfg.split),
                                 kwargs)
         try:
