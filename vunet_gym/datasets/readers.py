@@ -57,6 +57,15 @@ def episode_files(root: str, kinds: Sequence[str] | str, split: str) -> list[str
             if e["kind"] in kinds and e["split"] == split]
 
 
+def _frame_count(path: str) -> int:
+    """Frames of an episode file, read without loading them; ``OSError`` naming the file."""
+    try:
+        with h5py.File(path, "r") as f:
+            return int(f["images"].shape[0])
+    except (OSError, KeyError) as err:
+        raise OSError(f"episode file {path} is missing or corrupt: {err}") from err
+
+
 def load_episode(path: str, depth: bool = False) -> dict[str, np.ndarray]:
     """All arrays of one episode file (``floor`` (T, 128, 128) bool and ``free_distance`` (T,)
     float32 metres among them, and ``people`` (T, n, 2) where the file has them); raises
@@ -224,23 +233,29 @@ class FutureFloor(Dataset):
                       stride: int = 1, people: bool = False) -> FutureFloor:
         """Every ``stride``-th frame t >= 1 of the episodes of ``kinds`` in ``split``;
         ``people``: with the people's discs (files generated with people's positions)."""
-        images, twists, floor, person = [], [], [], []
         paths = episode_files(root, kinds, split)
         if not paths:
             raise ValueError(f"no episodes of {kinds} in split {split!r} under {root!r}")
-        for path in paths:
+        frames = [range(1, _frame_count(path), stride) for path in paths]
+        n, size = sum(map(len, frames)), 128
+        images = np.empty((n, 2, size, size, 3), np.uint8)  # filled in place: no second copy
+        twists = np.empty((n, 2), np.float32)
+        floor = np.empty((n, steps, size, size), np.uint8)
+        person = np.empty((n, steps, size, size), bool) if people else None
+        i = 0
+        for path, times in zip(paths, frames, strict=True):
             ep = load_episode(path)
             if people and "people" not in ep:
                 raise OSError(f"episode file {path} has no people's positions: regenerate the "
                               "data set (vunet-gym generate) to train on people's discs")
-            for t in range(1, len(ep["images"]), stride):
-                images.append(ep["images"][t - 1:t + 1])
-                twists.append(ep["odom_twist"][t - 1])
-                floor.append(future_floor_targets(ep["floor"], ep["pose"], t, steps))
+            for t in times:
+                images[i] = ep["images"][t - 1:t + 1]
+                twists[i] = ep["odom_twist"][t - 1]
+                floor[i] = future_floor_targets(ep["floor"], ep["pose"], t, steps)
                 if people:
-                    person.append(person_discs(ep["pose"], ep["people"], t, steps))
-        return cls(np.stack(images), np.stack(twists), np.stack(floor),
-                   np.stack(person) if people else None)
+                    person[i] = person_discs(ep["pose"], ep["people"], t, steps)
+                i += 1
+        return cls(images, twists, floor, person)
 
     def __len__(self) -> int:
         return len(self.floor)
