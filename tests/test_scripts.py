@@ -28,7 +28,7 @@ def _run(tmp_path: Path, fail_on: str = "") -> subprocess.CompletedProcess:
     stub_dir.mkdir(exist_ok=True)
     (stub_dir / "vunet-gym").write_text(STUB)
     (stub_dir / "vunet-gym").chmod(0o755)
-    for data in ("data", "data_x3"):
+    for data in ("data", "data_x3", "data_varied"):
         (tmp_path / data).mkdir(exist_ok=True)
         (tmp_path / data / "manifest.json").write_text("{}")
     env = {**os.environ, "PATH": f"{stub_dir}:{os.environ['PATH']}",
@@ -49,8 +49,15 @@ def test_train_weights_publishes_every_shipped_model_after_what_it_builds_on(tmp
     assert all(c[0] == "train" and "--publish" in c and "--runs runs" in " ".join(c)
                for c in calls)
     shipped = sorted(p.name for p in (ROOT / "vunet_gym" / "weights").glob("*.safetensors"))
-    assert sorted(weights_file(name).name for name in trained) == shipped
-    assert len(set(trained)) == len(trained)  # each once
+    assert sorted({weights_file(name).name for name in trained}) == shipped
+    again = [c for c in calls if "--init-from" in c]  # fine-tunes of a net published before
+    assert sorted(c[1] for c in again) == ["floornet-future", "floornet-future-wide"]
+    for c in again:
+        first = trained.index(c[1])
+        assert calls[first] is not c and "--init-from" not in calls[first]
+        assert Path(c[c.index("--init-from") + 1]).resolve() == weights_file(c[1]).resolve()
+        assert c[c.index("--data") + 1] == "data_varied"
+    assert len(trained) == len(set(trained)) + len(again)  # the others once
     for base, later in (("snet", ("dnet", "dnet-ed+s+m", "dnet-unet+s", "dnet-ed+s")),
                         ("dnet", ("floornet",))):
         assert all(trained.index(base) < trained.index(name) for name in later), trained
@@ -61,8 +68,11 @@ def test_train_weights_trains_each_model_as_its_shipped_card_says(tmp_path):
     """Each call's settings (with the CLI's defaults filled in) are the hyperparameters and
     width recorded in the card of the weights it publishes, so the script reproduces them."""
     assert _run(tmp_path).returncode == 0
-    for call in (tmp_path / "calls.txt").read_text().splitlines():
+    calls = (tmp_path / "calls.txt").read_text().splitlines()
+    for i, call in enumerate(calls):
         args = build_parser().parse_args(call.split())
+        if any(build_parser().parse_args(c.split()).name == args.name for c in calls[i + 1:]):
+            continue  # a net fine-tuned later: its card is the fine-tune's (init_from names it)
         card = json.loads(weights_file(args.name).with_suffix(".json").read_text())
         hyper, config = card["hyper"], card["config"]
         # gonet's card holds its classifier's epochs (recipes.train_model)
@@ -72,6 +82,8 @@ def test_train_weights_trains_each_model_as_its_shipped_card_says(tmp_path):
         assert ran == {k: hyper.get(k) for k in ran}, args.name
         if args.name.startswith("floornet"):
             assert hyper["bf16"] is False and args.fp32, args.name
+        if args.init_from:
+            assert card["init_from"]["file"] == weights_file(args.name).name, args.name
         # a VUNet card holds its SNet's and DNet's configs (DNet None for the SNet family)
         nets = [c for c in config.values() if c] if "snet" in config else [config]
         widths = [net["width"] for net in nets]
