@@ -1,7 +1,7 @@
 """``FloorShield``: the camera-only shield on one-shot future floor maps and the robot's geometry.
 
-One FloorNet pass per decision (the two-frame variant: ``vunet-gym train floornet-future-wide``
-for multi-path, ``floornet-future`` for early warning, ``FLOOR_WEIGHTS``) maps
+One FloorNet pass per decision (the two-frame variant, ``vunet-gym train floornet-future-wide``
+in both modes, ``FLOOR_WEIGHTS``) maps
 the floor that is drivable now and 1 .. H control periods from now, all in the current view's
 pixels: the people's motion is learned, the robot's own motion is not an input. Each candidate
 row (a twist held for H periods) is then pure geometry
@@ -44,12 +44,12 @@ from vunet_gym.models.footprint import FOOTPRINT_MARGIN, LOOKAHEAD, path_masks
 from vunet_gym.shields.base import Entry, PredictionError, Shield
 from vunet_gym.shields.vunet_shield import _pretrained
 
-FLOOR_WEIGHTS = {"multipath": "floornet-future-wide", "early_warning": "floornet-future"}
-"""The shipped FloorNet-future of each mode (weights file stems), chosen on the validation
-buildings. Multi-path, 10 episodes per cell, Static / Pedestrians: width 24 lets 2 / 2 reckless
-charges hit, at 23.5 / 8.3 % careful false stops, against 3 / 4 at 27.1 / 13.6 % at width 16;
-early warning, 20 per cell, Static / Pedestrians, at p_min 0.8: width 24 stops the careful
-driver on 42.4 / 28.6 % of its steps, against 40.2 / 12.7 % at width 16."""
+FLOOR_WEIGHTS = {"multipath": "floornet-future-wide", "early_warning": "floornet-future-wide"}
+"""The shipped FloorNet-future of each mode (weights file stems), chosen on the tuning pool
+(60 buildings, 60 episodes per cell, both nets fine-tuned on varied looks). Early warning,
+Static / Pedestrians / Crossing: width 24 stops the careful driver on 1.7 / 2.2 / 2.8 % of its
+steps, for 2 s at most, against 6.9 / 9.2 / 6.6 % and 44 s at width 16, for the same reckless
+charges let through in Static (1 of 60); multi-path kept its width-24 net (0.7 / 1.3 / 1.0 %)."""
 FLOOR_P_MIN = {"multipath": 0.8, "early_warning": 0.7}
 """The default threshold of each mode, chosen on the validation buildings. Multi-path, on the
 operating curve (careful and reckless drivers, 6 episodes per scenario): 39 / 56 / 72 % of the

@@ -131,7 +131,7 @@ def test_the_shield_slows_a_proposal_down_before_the_obstacle():
 
 def test_each_mode_loads_its_own_shipped_net():
     env = gym.make("vunet_gym/Static-v0", buildings=[3], max_episode_steps=5)
-    for mode, width in (("multipath", 24), ("early_warning", 16)):
+    for mode, width in (("multipath", 24), ("early_warning", 24)):
         net = FloorShield(env, mode=mode).floornet
         assert FLOOR_WEIGHTS[mode].startswith("floornet-future")
         assert net.model.config["width"] == width and net.steps == 5
@@ -145,13 +145,13 @@ def test_the_shield_loads_a_weights_file_in_place_of_the_shipped_one(tmp_path):
 
     env = gym.make("vunet_gym/Static-v0", buildings=[3], max_episode_steps=5)
     path = tmp_path / "mine.safetensors"
-    shutil.copy(shipped_weights(FLOOR_WEIGHTS["early_warning"]), path)
-    shutil.copy(shipped_weights(FLOOR_WEIGHTS["early_warning"]).with_suffix(".json"),
-                path.with_suffix(".json"))
+    shutil.copy(shipped_weights("floornet-future"), path)
+    shutil.copy(shipped_weights("floornet-future").with_suffix(".json"), path.with_suffix(".json"))
     mine = FloorShield(env, mode="multipath", weights=str(path))  # the narrow net, multi-path
     assert mine.floornet.model.config["width"] == 16
     mine.reset(seed=0)
-    shipped = FloorShield(env, mode="early_warning")
+    shipped = FloorShield(env, mode="early_warning", floornet=FloorNet.from_pretrained(
+        shipped_weights("floornet-future"), precision="fp32"))
     obs, _ = shipped.reset(seed=0)
     assert np.array_equal(mine.floornet.future(obs["prev_image"], obs["image"], obs["twist"]),
                           shipped.floornet.future(obs["prev_image"], obs["image"], obs["twist"]))
