@@ -47,9 +47,10 @@ from vunet_gym.shields.vunet_shield import _pretrained
 FLOOR_WEIGHTS = {"multipath": "floornet-future-wide", "early_warning": "floornet-future-wide"}
 """The shipped FloorNet-future of each mode (weights file stems), chosen on the tuning pool
 (60 buildings, 60 episodes per cell, both nets fine-tuned on varied looks). Early warning,
-Static / Pedestrians / Crossing: width 24 stops the careful driver on 1.7 / 2.2 / 2.8 % of its
-steps, for 2 s at most, against 6.9 / 9.2 / 6.6 % and 44 s at width 16, for the same reckless
-charges let through in Static (1 of 60); multi-path kept its width-24 net (0.7 / 1.3 / 1.0 %)."""
+Static / Pedestrians / Crossing: width 24 stops the careful driver on 1.7 / 2.2 / 2.5 % of its
+steps, for 2 s at most, against 6.9 / 9.2 / 6.6 % and 44 s at width 16, with reckless charges
+avoided 98 / 95 / 93 % against 98 / 92 / 97 %; multi-path kept its width-24 net (0.7 / 1.3 /
+1.0 %)."""
 FLOOR_P_MIN = {"multipath": 0.8, "early_warning": 0.7}
 """The default threshold of each mode, chosen on the validation buildings. Multi-path, on the
 operating curve (careful and reckless drivers, 6 episodes per scenario): 39 / 56 / 72 % of the
