@@ -166,7 +166,7 @@ class BuildingPlan:
 class _Layout:
     """Mutable state while generating one plan."""
 
-    def __init__(self, seed: int) -> None:
+    def __init__(self, seed: int | list[int]) -> None:
         self.rng = np.random.default_rng(seed)
         self.materials: list[Material] = []
         self.boxes: list[Box] = []
@@ -385,8 +385,7 @@ def generate_building(seed: int, looks: str = "default") -> BuildingPlan:
 def _vary_looks(plan: BuildingPlan) -> BuildingPlan:
     """``plan`` with the "varied" looks of ``LOOKS``, drawn from their own generator (seeded by
     the building), so the geometry and the obstacles are those of the default looks."""
-    lay = _Layout(0)
-    lay.rng = np.random.default_rng([plan.seed, 1])
+    lay = _Layout([plan.seed, 1])
     lay.materials = list(plan.materials)
     rooms = [replace(r, floor_material=lay.material(PATTERNS)) for r in plan.rooms]
     furniture = {m: lay.material(PATTERNS) for m in sorted({b.material for b in plan.boxes

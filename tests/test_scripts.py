@@ -68,10 +68,10 @@ def test_train_weights_trains_each_model_as_its_shipped_card_says(tmp_path):
     """Each call's settings (with the CLI's defaults filled in) are the hyperparameters and
     width recorded in the card of the weights it publishes, so the script reproduces them."""
     assert _run(tmp_path).returncode == 0
-    calls = (tmp_path / "calls.txt").read_text().splitlines()
-    for i, call in enumerate(calls):
-        args = build_parser().parse_args(call.split())
-        if any(build_parser().parse_args(c.split()).name == args.name for c in calls[i + 1:]):
+    calls = [build_parser().parse_args(c.split())
+             for c in (tmp_path / "calls.txt").read_text().splitlines()]
+    for i, args in enumerate(calls):
+        if any(later.name == args.name for later in calls[i + 1:]):
             continue  # a net fine-tuned later: its card is the fine-tune's (init_from names it)
         card = json.loads(weights_file(args.name).with_suffix(".json").read_text())
         hyper, config = card["hyper"], card["config"]

@@ -114,7 +114,6 @@ class EvalConfig:
         return key
 
 
-
 def held_out_buildings(split: str = "test") -> list[int]:
     """The buildings of ``split``: "pool", the evaluation pool of 60 buildings no data set or
     tuning uses (``datasets.splits.POOL_SEED``), for reported figures; "tune", the tuning pool
