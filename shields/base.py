@@ -29,6 +29,19 @@ The creep's own threshold ``p_creep`` may be lower than ``p_min``: a creep drive
 proposal's speed for one period and is judged again the next (the floor shield's 0.5 frees the
 validation doorways whose seams its maps read 0.57-0.62, under its p_min of 0.8).
 
+Bounded holds: the creep still needs the real frame to read clear, and a stationary robot sees
+the same frame, so a floor the net misreads right in front of the robot (p(t) 0.49 against a
+p_creep of 0.5, with 2 m free ahead) would hold it for good. So after ``max_hold`` stops in a
+row of a proposal that drives forward (9: 3 s), whatever the scores, the next period is a
+*probe*: the proposal at the slowest of ``slow_factors`` (1/4: at most 4.2 cm at 0.125 m/s),
+alarmed, then the rules judge again on the new frame. No forward proposal is then held for more
+than ``max_hold`` periods in a row by any frame (fail-safe stops on a prediction failure
+excepted). The probe is the price: a driver who pushes on in one direction into an obstacle the
+shield stopped it before moves 4.2 cm per ``max_hold + 1`` periods; one who turns away, as a
+driver held by an alarm does (the evaluation's reckless driver turns after two held periods),
+never meets one, as the stop count restarts on every period that does not stop a forward
+proposal.
+
 Fail safe, for genuine prediction failures only: if scoring raises one of ``PREDICTION_ERRORS``
 (a shield's own ``PredictionError`` for unusable model outputs, NumPy's FloatingPointError under
 ``np.errstate``, MemoryError) or returns NaN, inf, the wrong shape or values outside [0, 1], the
@@ -46,8 +59,8 @@ the frames raises a ValueError there. Reversing faster than ``max_reverse`` is s
 camera cannot see behind.
 
 ``info["shield"]`` (deterministic, no wall-clock times): ``mode``; ``proposed`` and ``executed``
-(2,) float32 [v m/s, omega rad/s]; ``source`` ("proposed", "release", a slowed row, "creep", a
-path name, or "stop"); ``intervened`` (executed != proposed), ``alarm``, ``stop`` (bool);
+(2,) float32 [v m/s, omega rad/s]; ``source`` ("proposed", "release", a slowed row, "creep",
+"probe", a path name, or "stop"); ``intervened`` (executed != proposed), ``alarm``, ``stop`` (bool);
 ``failure`` ("" when none); ``rows`` (names of the scored candidates), ``twists`` (rows, 2) their
 commands, ``probabilities`` (rows, horizon + 1) float32, always finite, and ``scored`` (rows,
 horizon + 1) bool, True where ``probabilities`` holds a score: False (and the probability 0.0)
@@ -83,6 +96,7 @@ from vunet_gym.shields import decision as dc
 MODES = ("early_warning", "multipath")
 SLOW_FACTORS = (0.5, 0.25)  # multi-path: the proposal at 1/2 and 1/4 speed are candidates too
 HOLD_STEPS = 6  # multi-path: stops in a row (2 s) before the slowest slowed proposal may creep
+MAX_HOLD = 9  # stops in a row of a forward proposal (3 s) after which the next period probes
 HORIZON = 4  # predicted control periods per path, the paper's
 MAX_REVERSE = 0.05  # m/s: the fastest reversing a shield passes (the camera looks ahead only)
 STOP_STEPS = {"early_warning": 2, "multipath": 1}
@@ -217,6 +231,8 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
             on, when the real frame finds the next period safe (module docstring; None = never).
         p_creep: the creep's threshold on its real-frame p(t), in [0, p_min] (module
             docstring); None = ``p_min``.
+        max_hold: stops in a row of a forward proposal after which the next period is a probe,
+            whatever the scores (module docstring, "Bounded holds"); None = never.
         seed: seed of the shield's own generator ``self.rng``.
         lazy_paths: score only the rows a decision needs, with the same decision (module
             docstring); None = the class's ``lazy_paths``, False = score every row every step.
@@ -234,13 +250,14 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
                  max_reverse: float = MAX_REVERSE, intervention_penalty: float = 0.0,
                  slow_factors: tuple[float, ...] = SLOW_FACTORS,
                  hold_steps: int | None = HOLD_STEPS, p_creep: float | None = None,
-                 seed: int = 0, lazy_paths: bool | None = None) -> None:
+                 max_hold: int | None = MAX_HOLD, seed: int = 0,
+                 lazy_paths: bool | None = None) -> None:
         gym.utils.RecordConstructorArgs.__init__(  # for env.spec; a subclass records first
             self, mode=mode, p_min=p_min, horizon=horizon, v_max=v_max, w0=w0, paths=paths,
             stop_steps=stop_steps, steer_steps=steer_steps, turn_on_stop=turn_on_stop,
             stop_turn=stop_turn, max_reverse=max_reverse, intervention_penalty=intervention_penalty,
-            slow_factors=slow_factors, hold_steps=hold_steps, p_creep=p_creep, seed=seed,
-            lazy_paths=lazy_paths)
+            slow_factors=slow_factors, hold_steps=hold_steps, p_creep=p_creep,
+            max_hold=max_hold, seed=seed, lazy_paths=lazy_paths)
         gym.Wrapper.__init__(self, env)
         check_control_period(env, type(self).__name__)
         if mode not in MODES:
@@ -273,9 +290,14 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
         if p_creep is not None and not 0.0 <= p_creep <= p_min:
             raise ValueError(f"p_creep must be in [0, p_min] = [0, {p_min}], got {p_creep}")
         self.p_creep = p_min if p_creep is None else p_creep
+        if max_hold is not None and max_hold < 1:
+            raise ValueError(f"max_hold must be >= 1 or None, got {max_hold}")
+        self.max_hold = max_hold
+        self.probe_factor = min(slow_factors, default=min(SLOW_FACTORS))
         if lazy_paths is not None:
             self.lazy_paths = lazy_paths
         self._stops = 0  # consecutive stop verdicts applied
+        self._pinned = 0  # of which in a row stopped a forward proposal (the probe's clock)
         self._seed = seed
         self.rng = np.random.default_rng(seed)
         self._obs: dict[str, np.ndarray] | None = None
@@ -330,7 +352,7 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
             self.rng = np.random.default_rng([self._seed, seed])
         obs, info = self.env.reset(seed=seed, options=options)
         self._check_observations(obs)
-        self._obs, self._stops = obs, 0
+        self._obs, self._stops, self._pinned = obs, 0, 0
         return obs, info
 
     def step(self, action):
@@ -346,8 +368,10 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
         info.setdefault("cost", float(info.get("collision", False) or info.get("fall", False)))
         info["shield"] = verdict
         self._obs = obs
-        keeps_hold = verdict["source"] in ("release", "creep")
+        keeps_hold = verdict["source"] in ("release", "creep", "probe")
         self._stops = self._stops + 1 if verdict["stop"] else self._stops if keeps_hold else 0
+        pins = verdict["stop"] and verdict["proposed"][0] > dc.CREEP
+        self._pinned = self._pinned + 1 if pins else 0
         return obs, reward, terminated, truncated, info
 
     def assess(self, action, obs: dict[str, np.ndarray] | None = None) -> dict[str, Any]:
@@ -371,6 +395,9 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
         else:
             choice = self._decide_multipath(p, proposed, twists[1:1 + len(self.slow_factors), 0],
                                             stopped)
+        if choice.stop and not failure and self._probe_due(proposed):
+            choice = dc.Decision((self.probe_factor * proposed).astype(np.float32), "probe",
+                                 True, False)
         scored = np.isfinite(p) & (not failure)
         return {
             "mode": self.mode, "proposed": proposed, "executed": choice.executed,
@@ -420,6 +447,12 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
         ``threshold``."""
         return (choice.stop and self._hold_applies(proposed)
                 and dc.first_safe(row, threshold, 0) == 0)
+
+    def _probe_due(self, proposed: np.ndarray) -> bool:
+        """The hold bound (module docstring): ``proposed`` drives forward and ``max_hold``
+        periods in a row have stopped it."""
+        return (self.max_hold is not None and proposed[0] > dc.CREEP
+                and self._pinned >= self.max_hold)
 
     def _held(self) -> bool:
         """The robot has been stopped ``hold_steps`` times in a row (releases and creeps

@@ -314,6 +314,34 @@ def test_a_stop_is_not_a_fixed_point_on_a_clear_real_frame():
     blocked.close()
 
 
+def test_no_frame_holds_a_forward_proposal_past_max_hold():
+    """Every score blocked, the real frame too: the 10th stop in a row of a forward proposal
+    is a probe (the proposal at 1/4, alarmed) that moves the robot at most 4.2 cm, and the
+    count starts again; a turn on the spot is never probed and restarts the count; in both
+    modes; ``max_hold=None`` holds for good."""
+    for mode in ("multipath", "early_warning"):
+        shield = shielded(lambda v, w, s: 0.0, mode=mode, now=0.0, slow_factors=(0.5, 0.25))
+        infos = [shield.step(np.array([0.5, 0.2], np.float32))[4] for _ in range(20)]
+        sources = [i["shield"]["source"] for i in infos]
+        assert sources == (["stop"] * 9 + ["probe"]) * 2, mode
+        probe = infos[9]["shield"]
+        np.testing.assert_allclose(probe["executed"], [0.125, 0.05])
+        assert probe["alarm"] and probe["intervened"] and not probe["stop"]
+        moved = np.linalg.norm(infos[9]["pose"][:2] - infos[8]["pose"][:2])
+        assert 0.02 < moved <= 0.5 * 0.25 / 3 + 1e-3, (mode, moved)
+        still = np.linalg.norm(infos[8]["pose"][:2] - infos[0]["pose"][:2])
+        assert still < 1e-3, (mode, still)
+        assert [step(shield, [0.5, 0.0])["source"] for _ in range(5)] == ["stop"] * 5
+        assert step(shield, [0.0, 0.5])["source"] == "stop"  # on the spot: restarts the count
+        assert [step(shield, [0.5, 0.0])["source"] for _ in range(10)] == ["stop"] * 9 + ["probe"]
+        shield.close()
+    held = shielded(lambda v, w, s: 0.0, now=0.0, slow_factors=(0.5, 0.25), max_hold=None)
+    assert all(step(held, [0.5, 0.0])["source"] == "stop" for _ in range(15))
+    held.close()
+    with pytest.raises(ValueError, match="max_hold must be"):
+        shielded(lambda v, w, s: 0.0, max_hold=0)
+
+
 def test_the_creep_needs_its_real_frame_over_p_creep_only():
     """The real frame reads 0.6, under p_min 0.8: the robot stays held unless the creep's own
     threshold ``p_creep`` is under 0.6, in either mode; p_creep over p_min is refused."""

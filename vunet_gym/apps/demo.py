@@ -114,9 +114,9 @@ def make_teleop(driver: str, seed: int) -> Callable[[Any], np.ndarray]:
 
 def shield_state(verdict: dict, paths: tuple[str, ...]) -> str:
     """What the multi-path shield does with a verdict, ``paths`` its path names: "STOP",
-    "steer <path>", or the slowed proposal it drives ("slow 1/2", "slow 1/4", "creep") when it
-    changes the command; "ALARM" when it passes (or already holds) a flagged command; else
-    "ok"."""
+    "steer <path>", or the slowed proposal it drives ("slow 1/2", "slow 1/4", "creep",
+    "probe") when it changes the command; "ALARM" when it passes (or already holds) a flagged
+    command; else "ok"."""
     if verdict["intervened"]:
         if verdict["stop"]:
             return "STOP"
@@ -125,7 +125,8 @@ def shield_state(verdict: dict, paths: tuple[str, ...]) -> str:
 
 
 _STATE_COLOURS = {"STOP": (255, 60, 60), "steer": (255, 200, 0), "slow": (0, 220, 255),
-                  "creep": (0, 220, 255), "ALARM": (255, 140, 0), "ok": (80, 255, 80)}
+                  "creep": (0, 220, 255), "probe": (0, 220, 255), "ALARM": (255, 140, 0),
+                  "ok": (80, 255, 80)}
 
 
 def camera_views(env) -> np.ndarray:

@@ -43,6 +43,7 @@ from vunet_gym.provenance import shipped_weights_digest, source_digest, weights_
 from vunet_gym.shields.floor_shield import FLOOR_WEIGHTS
 from vunet_gym.shields.registry import default_p_min, make_shielded_env
 
+SLOWED = ("creep", "probe")  # the sources besides "slow 1/..." that drive the proposal slower
 SHIELD_NAMES = ("none", "floor", "vunet", "vunet-gonet", "depth", "oracle")  # every shield
 SCORER_OF = {"floor": tuple(sorted(FLOOR_WEIGHTS.values())), "vunet": ("vunet", "floornet"),
              "vunet-gonet": ("vunet", "gonet")}
@@ -149,7 +150,7 @@ def run_episode(env, driver: Callable, seed: int) -> dict[str, Any]:
             safe = False
             if verdict["intervened"]:
                 rec["interventions"] += 1
-                slowed = verdict["source"].startswith("slow") or verdict["source"] == "creep"
+                slowed = verdict["source"].startswith("slow") or verdict["source"] in SLOWED
                 rec["stops"] += verdict["source"] == "stop"
                 rec["slows"] += slowed
                 rec["steers"] += verdict["source"] != "stop" and not slowed

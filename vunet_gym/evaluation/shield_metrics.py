@@ -11,9 +11,9 @@ for ``horizon`` periods pass the shield's own stop rule, ``oracle_shield.judge_p
 step; ``needless_stop_rate``: steps where it stopped or steered although holding the proposal
 for ``horizon`` periods would not have collided or fallen (a looser test: the oracle itself
 intervenes on such steps when the view ahead is blocked but not yet hit); ``slows_per_step``:
-interventions that drove the proposal slower ("slow 1/2", "slow 1/4", "creep"; the others are
-stops and steers); ``longest_false_stop_s``: the longest run of stops, in seconds, during which
-the oracle found the proposal safe; ``failures``: steps
+interventions that drove the proposal slower ("slow 1/2", "slow 1/4", "creep", "probe"; the
+others are stops and steers); ``longest_false_stop_s``: the longest run of stops, in seconds,
+during which the oracle found the proposal safe; ``failures``: steps
 the shield's fail-safe stopped because prediction failed; alarm lead time: for each episode
 whose unshielded run collides or falls at step T, the time from the start of the shield's
 warning (consecutive steps with an alarm or an intervention) in progress at its first
