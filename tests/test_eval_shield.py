@@ -218,6 +218,10 @@ def test_operating_curve_pools_the_cells_of_each_threshold(tmp_path, monkeypatch
         base = cells["reckless", "none"]["violations"]
         assert point["avoided"] == pytest.approx(1 - reckless["violations"] / base)
         assert point["false_stop_rate"] == pytest.approx(careful["false_stops"] / careful["steps"])
+        assert (point["misses"], point["episodes"]) == (reckless["violations"], 1)
+    pick = curves["calibration"]["oracle"]
+    assert pick["p_min"] in (0.4, 0.6) and len(pick["points"]) == 2
+    assert all(0.0 < p["bound"] <= 1.0 for p in pick["points"])
     assert os.path.getsize(curves["plot"]) > 0 and os.path.exists(curves["json"])
     with pytest.raises(ValueError, match="thresholds in"):
         sweep_p_min(cfg, (1.5,))

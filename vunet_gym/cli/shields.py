@@ -51,11 +51,18 @@ def _eval_shield(args: argparse.Namespace) -> None:
 
         if args.backend != "local":
             raise ValueError("--sweep-p-min runs on the local backend only (--workers N)")
-        curves = sweep_p_min(cfg, args.sweep_p_min, workers=args.workers or 1)
+        curves = sweep_p_min(cfg, args.sweep_p_min, workers=args.workers or 1,
+                             alpha=args.miss_rate, max_false_stops=args.max_false_stops)
         for shield, points in curves["curves"].items():
             print(f"{shield:11s} " + "  ".join(
                 f"p_min {p['p_min']:g}: avoided {_pct(p['avoided'])}, false stops "
                 f"{_pct(p['false_stop_rate'], '.1%')}" for p in points))
+        for shield, pick in curves["calibration"].items():
+            print(f"{shield:11s} miss-rate bounds at {pick['confidence']:.1%} each: " + "  ".join(
+                f"p_min {p['p_min']:g}: {p['misses']}/{p['episodes']} <= {p['bound']:.1%}"
+                for p in pick["points"]))
+            print(f"{shield:11s} calibrated p_min {pick['p_min']:g} ({pick['rule']}): it "
+                  f"promises a miss rate <= {pick['bound']:.1%}")
         print(f"curves: {curves['json']} and {curves['plot']}")
         return
     from vunet_gym.evaluation.report import with_ci, worst_building
@@ -177,6 +184,14 @@ def add_shield_commands(sub: argparse._SubParsersAction) -> None:
                     "reckless drivers at each (into OUT/p_min-<value>/) and write each shield's "
                     "operating curve, avoided against false stops, to OUT/operating_curve.json "
                     "and .png (pick the point on --split val)")
+    from vunet_gym.evaluation.calibration import ALPHA, MAX_FALSE_STOPS
+
+    ev.add_argument("--miss-rate", type=float, default=ALPHA,
+                    help="with --sweep-p-min: the reckless driver's miss rate to certify "
+                    f"(default: {ALPHA:g}; vunet_gym.evaluation.calibration)")
+    ev.add_argument("--max-false-stops", type=float, default=MAX_FALSE_STOPS,
+                    help="with --sweep-p-min: the careful driver's false stops per step a pick "
+                    f"may cost when no threshold is certified (default: {MAX_FALSE_STOPS:g})")
     ev.add_argument("--workers", type=int, default=None,
                     help="cells at once: local processes (default: 1), or Ray tasks in flight "
                     "(default: every CPU of the Ray cluster)")
