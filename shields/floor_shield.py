@@ -52,7 +52,12 @@ steps, for 2 s at most, against 6.9 / 9.2 / 6.6 % and 44 s at width 16, with rec
 avoided 98 / 95 / 93 % against 98 / 92 / 97 %; multi-path kept its width-24 net (0.7 / 1.3 /
 1.0 %)."""
 FLOOR_P_MIN = {"multipath": 0.8, "early_warning": 0.7}
-"""The default threshold of each mode, chosen on the validation buildings. Multi-path, on the
+"""The default threshold of each mode, chosen on the validation buildings and kept by the
+calibration rule (:mod:`vunet_gym.evaluation.calibration`) on the tuning pool, 60 episodes per
+scenario: multi-path 0.8 / 0.9 / 0.95 bound the reckless driver's miss rate at 15.2 / 13.2 /
+10.4 % for careful false stops of 1.0 / 3.5 / 7.3 %, early warning 0.7 / 0.8 / 0.9 at 9.0 /
+10.4 / 7.5 % for 2.2 / 2.4 / 5.3 %; none certifies 5 %, and within 3 % false stops 0.8 and 0.7
+bound it lowest. First, on the validation buildings: multi-path, on the
 operating curve (careful and reckless drivers, 6 episodes per scenario): 39 / 56 / 72 % of the
 reckless collisions avoided at 13.7 / 17.6 / 31.3 % false stops for p_min 0.7 / 0.8 / 0.9.
 Early warning (20 episodes per cell, three scenarios and drivers), 0.7 against 0.8: the same 5
