@@ -293,7 +293,7 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
         if max_hold is not None and max_hold < 1:
             raise ValueError(f"max_hold must be >= 1 or None, got {max_hold}")
         self.max_hold = max_hold
-        self.probe_factor = min(slow_factors, default=min(SLOW_FACTORS))
+        self.probe_factor = self.creep_factor or min(SLOW_FACTORS)  # the creep, if any
         if lazy_paths is not None:
             self.lazy_paths = lazy_paths
         self._stops = 0  # consecutive stop verdicts applied
