@@ -230,3 +230,38 @@ def test_go_stanford_layout(tmp_path):
     assert len(GoStanfordDataset(str(tmp_path), "test", cameras=("L",))) == 5
     with pytest.raises(FileNotFoundError, match="data_train_annotation"):
         GoStanfordDataset(str(tmp_path), "train")
+
+
+def test_onpolicy_episodes_cycle_drivers_scenarios_and_modes_and_record_verdicts(tmp_path):
+    """Episode i of ``onpolicy`` drives its scenario, driver and mode (``episode_setting``)
+    through the floor shield and records per frame whether the decision was wrong against the
+    oracle; the manifest counts them; a rerun with other shield weights is refused."""
+    from vunet_gym.datasets.generate import episode_setting
+
+    assert episode_setting("onpolicy", 0) == ("Static", "careful", "multipath")
+    assert episode_setting("onpolicy", 5) == ("Crossing", "noisy", "multipath")
+    assert episode_setting("onpolicy", 13) == ("Pedestrians", "careful", "early_warning")
+    out = str(tmp_path / "onpolicy")
+    generate(GenConfig("onpolicy", out, episodes=2, steps=12, buildings=4), progress=False)
+    manifest = json.load(open(os.path.join(out, "manifest.json")))
+    for entry in manifest["episodes"]:
+        path = os.path.join(out, entry["file"])
+        ep = load_episode(path)
+        t = len(ep["images"])
+        assert ep["false_stop"].shape == ep["miss"].shape == (t,)
+        assert ep["false_stop"].dtype == bool and not ep["false_stop"][-1]
+        assert entry["false_stops"] == ep["false_stop"].sum()
+        assert entry["misses"] == ep["miss"].sum()
+        with h5py.File(path) as f:
+            assert (f.attrs["scenario"], f.attrs["driver"], f.attrs["mode"]) == \
+                episode_setting("onpolicy", int(f.attrs["index"]))
+            assert f.attrs["shield"] == entry["shield"] and len(entry["shield"]) == 12
+    other = tmp_path / "other.safetensors"
+    other.write_bytes(b"not the shipped weights")
+    with pytest.raises(ValueError, match="shield"):
+        generate(GenConfig("onpolicy", out, episodes=2, steps=12, buildings=4,
+                           shield_weights=str(other)), progress=False)
+    with pytest.raises(ValueError, match="shield_weights applies to the shielded kinds"):
+        GenConfig("gs2", out, episodes=1, shield_weights=str(other))
+    with pytest.raises(FileNotFoundError, match="no weights file"):
+        GenConfig("onpolicy", out, episodes=1, shield_weights=str(tmp_path / "missing"))

@@ -456,3 +456,35 @@ def test_training_on_people_discs_refuses_files_without_positions(tmp_path):
     with pytest.raises(OSError, match="no people's positions: regenerate"):
         FutureFloor.from_episodes(data, "ped", "train", 5, people=True)
     assert "person" not in FutureFloor.from_episodes(data, "ped", "train", 5)[0]
+
+
+def test_aggregation_trains_on_the_frames_the_shield_got_wrong(tiny_data, tmp_path):
+    """A barely trained net behind the floor shield is often wrong against the oracle; the
+    ``onpolicy`` episodes it drives record those frames, and training with ``aggregate`` adds
+    exactly them (``aggregate_repeat`` times) to the training windows."""
+    from vunet_gym.datasets.generate import GenConfig, generate
+    from vunet_gym.datasets.readers import FutureFloor, episode_files, load_episode
+    from vunet_gym.training.recipes import train_model
+
+    runs = tmp_path / "runs"
+    base = train_model("floornet-future", tiny_data, runs=str(runs), width=4, epochs=1,
+                       batch_size=8, max_steps_per_epoch=1, progress=False)
+    rollouts = str(tmp_path / "round1")
+    generate(GenConfig("onpolicy", rollouts, episodes=3, steps=10, buildings=7, seed=2,
+                       shield_weights=base["weights"]), progress=False, splits=("train",))
+    wrong = sum(int((ep["false_stop"][1:] | ep["miss"][1:]).sum())
+                for ep in map(load_episode, episode_files(rollouts, "onpolicy", "train")))
+    assert wrong > 0
+    frames = FutureFloor.from_episodes(rollouts, "onpolicy", "train", 5, wrong_only=True)
+    assert len(frames) == wrong
+    plain = train_model("floornet-future", tiny_data, runs=str(runs / "plain"), width=4,
+                        epochs=1, batch_size=8, max_steps_per_epoch=1, progress=False)
+    card = train_model("floornet-future", tiny_data, runs=str(runs / "agg"), width=4, epochs=1,
+                       batch_size=8, max_steps_per_epoch=1, aggregate=(rollouts,),
+                       aggregate_repeat=3, init_from=base["weights"], progress=False)
+    assert card["aggregate"]["frames"] == [wrong] and card["aggregate"]["repeat"] == 3
+    assert card["data"]["train_windows"] == plain["data"]["train_windows"] + 3 * wrong
+    with pytest.raises(OSError, match="holds no shield verdicts"):
+        FutureFloor.from_episodes(tiny_data, "gs2", "train", 5, wrong_only=True)
+    with pytest.raises(ValueError, match="aggregate applies to floornet-future"):
+        train_model("floornet", tiny_data, runs=str(runs), aggregate=(rollouts,))

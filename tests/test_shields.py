@@ -730,3 +730,33 @@ def test_lazy_probabilities_are_finite_with_a_mask_of_the_scored_entries():
     assert step(eager, [0.2, -0.3])["scored"].all()
     shield.close()
     eager.close()
+
+
+def test_on_policy_frames_are_judged_against_the_oracle():
+    """A shield that passes everything drives into the wall: the frame before the contact is a
+    miss, none a false stop; one that stops everything makes no miss, and each of its stops is
+    a false stop exactly when the oracle finds the proposal safe."""
+    from vunet_gym.datasets.generate import _shielded_step
+    from vunet_gym.shields.oracle_shield import judge_proposal
+
+    ahead = np.array([0.5, 0.0], np.float32)
+    blind = shielded(lambda v, w, s: 1.0, now=1.0)
+    misses = []
+    for _ in range(60):
+        (_, _, terminated, truncated, info), false_stop, miss = _shielded_step(blind, ahead)
+        assert not false_stop and info["shield"]["source"] == "proposed"
+        misses.append(miss)
+        if terminated or truncated:
+            break
+    assert info["collision"] and misses[-1] and not all(misses)
+    blind.close()
+    frozen = shielded(lambda v, w, s: 0.0, now=0.0, max_hold=None)
+    judged = []
+    for _ in range(4):
+        safe = judge_proposal(frozen.unwrapped, ahead, frozen.horizon, frozen.p_min,
+                              frozen.stop_steps)[1]
+        (_, _, _, _, info), false_stop, miss = _shielded_step(frozen, ahead)
+        assert info["shield"]["source"] == "stop" and not miss
+        judged.append((false_stop, safe))
+    assert all(f == s for f, s in judged) and any(s for _, s in judged)
+    frozen.close()

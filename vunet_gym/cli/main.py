@@ -40,7 +40,7 @@ def _demo(args: argparse.Namespace) -> None:
 
 
 DEFAULT_EPISODES = {"gs2": 120, "gs3": 80, "gs3-moving": 40, "ped": 40, "close": 40,
-                    "doorway": 400}
+                    "doorway": 400, "onpolicy": 240}
 
 
 def _generate(args: argparse.Namespace) -> None:
@@ -48,7 +48,7 @@ def _generate(args: argparse.Namespace) -> None:
 
     episodes = args.episodes or DEFAULT_EPISODES[args.kind]
     cfg = GenConfig(args.kind, args.out, episodes, args.steps, args.seed, args.buildings,
-                    args.depth, args.physics, args.looks)
+                    args.depth, args.physics, args.looks, args.shield_weights)
     workers = args.workers or (2 if args.backend == "local" else None)
     s = generate(cfg, workers=workers, splits=tuple(args.splits.split(",")),
                  overwrite=args.overwrite, backend=args.backend, address=args.ray_address)
@@ -83,7 +83,8 @@ def _train(args: argparse.Namespace) -> None:
                            edges=args.edges, full_res=args.full_res,
                            footprint_weight=args.footprint_weight,
                            people_head=args.people_head, extra_kinds=args.extra_kinds,
-                           init_from=args.init_from, restart=args.restart)
+                           init_from=args.init_from, aggregate=args.aggregate,
+                           aggregate_repeat=args.aggregate_repeat, restart=args.restart)
         if not distributed.is_main():
             return
     for stage, r in card["training"].items():
@@ -189,7 +190,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="gs2: robot moving in static buildings; gs3: fixed robot watching "
                      "people; gs3-moving: robot moving among people; ped: people crossing; "
                      "close: close calls, a reckless driver held by the floor shield; "
-                     "doorway: a careful driver through doors between rooms of unlike floors")
+                     "doorway: a careful driver through doors between rooms of unlike floors; "
+                     "onpolicy: the floor shield's own false stops and misses against the "
+                     "oracle, every driver, scenario and mode (train ... --aggregate OUT)")
     gen.add_argument("--out", required=True, help="data set folder (episodes go in OUT/KIND/)")
     gen.add_argument("--episodes", type=int, default=None,
                      help=f"episodes (default per kind: {DEFAULT_EPISODES})")
@@ -213,6 +216,9 @@ def build_parser() -> argparse.ArgumentParser:
                      "lighting drawn anew: domain randomization for training data)")
     gen.add_argument("--depth", action="store_true", help="also store the Kinect-like depth "
                      "(reruns episodes stored without it; their images come out identical)")
+    gen.add_argument("--shield-weights", default=None, metavar="WEIGHTS",
+                     help="close, onpolicy: the floor shield's FloorNet-future file (default: "
+                     "the shipped one); aggregation rounds pass the last round's net")
     gen.add_argument("--splits", default="train,val,test",
                      help="only episodes of these building splits (default: train,val,test)")
     gen.add_argument("--overwrite", action="store_true",
@@ -221,7 +227,7 @@ def build_parser() -> argparse.ArgumentParser:
     gen.set_defaults(func=_generate)
 
     from vunet_gym.provenance import WEIGHTS_DIR
-    from vunet_gym.training.recipes import NAMES
+    from vunet_gym.training.recipes import AGGREGATE_REPEAT, NAMES
 
     train = sub.add_parser("train", help="train a model on the generated data and save its "
                            "safetensors weights + JSON card (resumable: rerun to continue); "
@@ -285,6 +291,14 @@ def build_parser() -> argparse.ArgumentParser:
                        "weights of the same width (e.g. the shipped "
                        "vunet_gym/weights/floornet-future.safetensors), which may lack the "
                        "people head (default: train from scratch)")
+    train.add_argument("--aggregate", type=lambda v: tuple(v.split(",")), default=(),
+                       metavar="DIR[,DIR]",
+                       help="floornet-future, floornet-future-wide: also train on the frames "
+                       "at which the shield was wrong in these folders of onpolicy data "
+                       "(vunet-gym generate onpolicy; one folder per aggregation round)")
+    train.add_argument("--aggregate-repeat", type=int, default=AGGREGATE_REPEAT,
+                       help=f"times an epoch holds each aggregated frame (default: "
+                       f"{AGGREGATE_REPEAT})")
     train.add_argument("--batch-size", type=int, default=80, help="examples per step "
                        "(default: 80, the paper's)")
     train.add_argument("--max-steps", type=int, default=None,

@@ -13,6 +13,16 @@ Kinds (each a sequence of frames at the 1/3 s control period):
   away at close range, where the shield's maps fail. Its frames depend on the floor shield's
   weights and runtime at generation time (not recorded in the files: regenerate it into a new
   folder after retraining FloorNet-future); the labels, as everywhere, are the simulator's;
+- ``onpolicy``: the shipped floor shield's own mistakes, for aggregating them into
+  FloorNet-future's training (DAgger-style): episode i drives scenario ``i % 3`` (Static,
+  Pedestrians, Crossing) with driver ``ONPOLICY_DRIVERS[i // 3 % 4]`` (the evaluation's
+  careful, noisy and reckless teleoperators and the data sets' joypad one) through the floor
+  shield in mode ``ONPOLICY_MODES[i // 12 % 2]``, with ``--shield-weights`` (default: the
+  shipped FloorNet-future). Each frame is judged against the oracle (the simulator's look-ahead,
+  :func:`~vunet_gym.shields.oracle_shield.judge_proposal`): ``false_stop`` where the shield
+  changed a proposal the oracle finds safe, ``miss`` where it let the robot move on an action
+  the oracle finds unsafe; ``vunet-gym train floornet-future --aggregate DIR`` trains on those
+  frames (:class:`~vunet_gym.datasets.readers.FutureFloor` ``wrong_only``);
 - ``doorway``: doorways between rooms, every room with its own floor material: the evaluation's
   careful driver starts 0.3-1.5 m before a door, facing through it, its goal 1-2 m into the
   next room, and the episode ends at the goal (static buildings). FloorNet-future reads a floor
@@ -37,7 +47,10 @@ a drop-off; the episode ends there, and that last frame's twists are 0), optiona
 (T,60,80) float16 metres; attributes ``building``, ``split``, ``kind``, ``dt``, ``seed``,
 ``index``, and the run's ``steps``, ``buildings``, ``physics`` and ``looks`` (``--looks
 varied``: the same buildings with every surface and the lighting drawn anew,
-:data:`~vunet_gym.envs.building.LOOKS`). Files are written to a temporary name and
+:data:`~vunet_gym.envs.building.LOOKS`); the shielded kinds (``close``, ``onpolicy``) also hold
+``false_stop`` / ``miss`` (T,) bool (the decision at frame t against the oracle, as above) and
+the attributes ``shield`` (the digest of the floor shield's weights), ``scenario``, ``driver``
+and ``mode``. Files are written to a temporary name and
 renamed, so a killed run leaves only whole files; a rerun skips finished episodes.
 ``DIR/manifest.json`` lists them all.
 
@@ -66,7 +79,18 @@ _ENV = {"gs2": "Static", "gs3": "Pedestrians", "gs3-moving": "Pedestrians", "ped
         "close": "Static", "doorway": "Static"}
 _DRIVER = {"gs2": "joypad", "gs3": None, "gs3-moving": "joypad", "ped": "noisy",
            "close": "reckless", "doorway": "careful"}
-_SHIELDED = ("close",)  # kinds driven through the floor shield (multi-path)
+_SHIELDED = ("close", "onpolicy")  # kinds driven through the floor shield
+ONPOLICY_SCENARIOS = ("Static", "Pedestrians", "Crossing")
+ONPOLICY_DRIVERS = ("careful", "noisy", "reckless", "joypad")
+ONPOLICY_MODES = ("multipath", "early_warning")
+
+
+def episode_setting(kind: str, index: int) -> tuple[str, str | None, str]:
+    """(scenario, driver style or None, shield mode) of episode ``index`` of ``kind``."""
+    if kind == "onpolicy":
+        return (ONPOLICY_SCENARIOS[index % 3], ONPOLICY_DRIVERS[index // 3 % 4],
+                ONPOLICY_MODES[index // 12 % 2])
+    return _ENV[kind], _DRIVER[kind], "multipath"
 
 
 @dataclass(frozen=True)
@@ -82,13 +106,18 @@ class GenConfig:
     depth: bool = False
     physics: str = "kinematic"  # the world's physics (WorldEnv config "physics")
     looks: str = "default"  # the buildings' surfaces (WorldEnv config "looks")
+    shield_weights: str | None = None  # shielded kinds: the floor shield's file; None = shipped
 
     def run_settings(self) -> dict[str, int | str]:
         """What an episode file records of its run and a resumed run must match: ``steps``,
-        ``buildings`` (the pool, which picks episode i's building), ``physics`` and ``looks``.
-        Kind, seed and index are in the file's path."""
-        return {"steps": self.steps, "buildings": self.buildings, "physics": self.physics,
-                "looks": self.looks}
+        ``buildings`` (the pool, which picks episode i's building), ``physics`` and ``looks``,
+        and for the shielded kinds ``shield`` (the digest of the floor shield's weights). Kind,
+        seed and index are in the file's path."""
+        settings: dict[str, int | str] = {"steps": self.steps, "buildings": self.buildings,
+                                          "physics": self.physics, "looks": self.looks}
+        if self.kind in _SHIELDED:
+            settings["shield"] = _shield_digest(self.shield_weights)
+        return settings
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
@@ -96,6 +125,24 @@ class GenConfig:
         for name in ("episodes", "steps", "buildings"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.shield_weights is not None:
+            if self.kind not in _SHIELDED:
+                raise ValueError(f"shield_weights applies to the shielded kinds {_SHIELDED}, "
+                                 f"not to {self.kind!r}")
+            if not os.path.isfile(self.shield_weights):
+                raise FileNotFoundError(f"shield_weights: no weights file {self.shield_weights}")
+
+
+def _shield_digest(weights: str | None) -> str:
+    """The digest of the floor shield's FloorNet-future: ``weights``, else the shipped one."""
+    from pathlib import Path
+
+    from vunet_gym.provenance import shipped_weights_digest, weights_digest
+    from vunet_gym.shields.floor_shield import FLOOR_WEIGHTS
+
+    if weights is not None:
+        return weights_digest(Path(weights))
+    return shipped_weights_digest(tuple(sorted(set(FLOOR_WEIGHTS.values()))))
 
 
 def _episode_seed(cfg: GenConfig, index: int) -> int:
@@ -110,17 +157,33 @@ def episode_path(cfg: GenConfig, index: int) -> str:
     return os.path.join(cfg.out, cfg.kind, f"{cfg.kind}{run}_{index:05d}.h5")
 
 
-def _make_env(cfg: GenConfig):
+def _make_env(cfg: GenConfig, scenario: str, mode: str):
     from vunet_gym.envs.world_env import CrossingEnv, PedestriansEnv, StaticEnv
 
     cls = {"Static": StaticEnv, "Pedestrians": PedestriansEnv, "Crossing": CrossingEnv}
-    env = cls[_ENV[cfg.kind]](depth=cfg.depth, floor_labels=True, physics=cfg.physics,
-                              looks=cfg.looks)
+    env = cls[scenario](depth=cfg.depth, floor_labels=True, physics=cfg.physics,
+                        looks=cfg.looks)
     if cfg.kind in _SHIELDED:
         from vunet_gym.shields import make_shield
 
-        env = make_shield("floor", env, mode="multipath")
+        weights = {} if cfg.shield_weights is None else {"weights": cfg.shield_weights}
+        env = make_shield("floor", env, mode=mode, **weights)
     return env
+
+
+def _shielded_step(env, action: np.ndarray) -> tuple[tuple, bool, bool]:
+    """One period of ``action`` through the shield ``env``: (``step``'s tuple, false stop,
+    miss), judged by the oracle as the module docstring says."""
+    from vunet_gym.shields.oracle_shield import judge_proposal
+
+    world, rule = env.unwrapped, (env.horizon, env.p_min, env.stop_steps)
+    verdict = env.assess(action)
+    proposed_safe = judge_proposal(world, verdict["proposed"], *rule)[1]
+    executed_safe = (judge_proposal(world, verdict["executed"], *rule)[1]
+                     if verdict["intervened"] else proposed_safe)
+    moves = bool(np.any(verdict["executed"] != 0))
+    false_stop = bool(verdict["intervened"] and proposed_safe)
+    return env.apply(verdict), false_stop, moves and not executed_safe
 
 
 _UNRECORDED = {"physics": "dynamic", "looks": "default"}
@@ -132,9 +195,11 @@ def record_episode(cfg: GenConfig, index: int) -> dict:
     """Generate episode ``index`` of ``cfg`` and write its HDF5 file atomically."""
     from vunet_gym.envs.drivers import EVAL_STYLES, Driver, make_driver
 
-    env = _worker_env.get(cfg)
+    scenario, style, mode = episode_setting(cfg.kind, index)
+    env = _worker_env.get((cfg, scenario, mode))
     if env is None:
-        env = _worker_env[cfg] = _make_env(cfg)
+        env = _worker_env[cfg, scenario, mode] = _make_env(cfg, scenario, mode)
+    shielded = cfg.kind in _SHIELDED
     splits = building_splits(cfg.seed, cfg.buildings)
     pool = sorted(splits)
     building = pool[index % len(pool)]
@@ -145,7 +210,6 @@ def record_episode(cfg: GenConfig, index: int) -> dict:
         obs, info = _start_near_drop(env, np.random.default_rng(seed + 1))
     if cfg.kind == "doorway":
         obs, info = _start_at_doorway(env, np.random.default_rng(seed + 1))
-    style = _DRIVER[cfg.kind]
     if style is None:
         driver = None
     elif style in EVAL_STYLES:  # the closed-loop evaluation's driver (reckless: persistent)
@@ -154,7 +218,8 @@ def record_episode(cfg: GenConfig, index: int) -> dict:
         driver = Driver(style, seed=seed)
     frames: dict[str, list] = {k: [] for k in ("images", "twist", "odom_twist", "pose",
                                                "traversable", "floor", "free_distance",
-                                               "people", "collision", "fall", "depth")}
+                                               "people", "collision", "fall", "depth",
+                                               "false_stop", "miss")}
     at_goal = False  # doorway episodes end at their goal
     for t in range(cfg.steps):
         frames["images"].append(obs["image"])
@@ -171,9 +236,17 @@ def record_episode(cfg: GenConfig, index: int) -> dict:
         if ended:
             frames["twist"].append(np.zeros(2, np.float32))
             frames["odom_twist"].append(np.zeros(2, np.float32))
+            if shielded:
+                frames["false_stop"].append(False)
+                frames["miss"].append(False)
             break
         action = driver(env) if driver else np.zeros(2, np.float32)
-        obs, _, terminated, _, info = env.step(action)
+        if shielded:
+            (obs, _, terminated, _, info), false_stop, miss = _shielded_step(env, action)
+            frames["false_stop"].append(false_stop)
+            frames["miss"].append(miss)
+        else:
+            obs, _, terminated, _, info = env.step(action)
         frames["twist"].append(info["twist_cmd"])
         frames["odom_twist"].append(info["odom_twist"])
         if terminated and not (info["collision"] or info["fall"]):  # reached the goal
@@ -181,9 +254,11 @@ def record_episode(cfg: GenConfig, index: int) -> dict:
             if not at_goal:  # drive on to a new one
                 env.unwrapped.goal = env.unwrapped.sample_goal(info["pose"][:2])
     path = episode_path(cfg, index)
-    _write_episode(path, frames, {"building": building, "split": splits[building],
-                                  "kind": cfg.kind, "dt": env.unwrapped.dt, "seed": seed,
-                                  "index": index, **cfg.run_settings()})
+    attrs = {"building": building, "split": splits[building], "kind": cfg.kind,
+             "dt": env.unwrapped.dt, "seed": seed, "index": index, **cfg.run_settings()}
+    if shielded:
+        attrs |= {"scenario": scenario, "driver": style, "mode": mode}
+    _write_episode(path, frames, attrs)
     return {"file": os.path.relpath(path, cfg.out), "building": building,
             "split": splits[building], "kind": cfg.kind, "frames": len(frames["images"]),
             "collision": bool(any(frames["collision"])), "fall": bool(any(frames["fall"]))}
@@ -246,7 +321,7 @@ def _write_episode(path: str, frames: dict[str, list], attrs: dict) -> None:
     dtypes = {"images": np.uint8, "twist": np.float32, "odom_twist": np.float32,
               "pose": np.float32, "traversable": bool, "floor": bool,
               "free_distance": np.float32, "people": np.float32, "collision": bool, "fall": bool,
-              "depth": np.float16}
+              "depth": np.float16, "false_stop": bool, "miss": bool}
     with atomic_path(path) as tmp, h5py.File(tmp, "w") as f:
         for key, values in frames.items():
             if not values:
@@ -272,6 +347,10 @@ def read_episode_attrs(path: str) -> dict:
                     raise OSError(f"dataset {key!r} has {f[key].shape[0]} frames, images {n}")
             made = {k: int(f.attrs[k]) if k in f.attrs else None for k in ("steps", "buildings")}
             made |= {k: str(f.attrs.get(k, v)) for k, v in _UNRECORDED.items()}
+            if "shield" in f.attrs:  # the shielded kinds' weights, and what they judged
+                made |= {"shield": str(f.attrs["shield"]),
+                         "false_stops": int(f["false_stop"][:].sum()),
+                         "misses": int(f["miss"][:].sum())}
             return {"building": int(f.attrs["building"]), "split": str(f.attrs["split"]),
                     "kind": str(f.attrs["kind"]), "frames": int(n), "depth": "depth" in f,
                     "collision": bool(f["collision"][:].any()), "fall": bool(f["fall"][:].any()),
@@ -345,7 +424,7 @@ def _generate(cfg: GenConfig, workers: int | None, progress: bool, splits: tuple
             except OSError:
                 attrs = None
             if attrs is not None:
-                made = {k: attrs[k] for k in cfg.run_settings()}
+                made = {k: attrs.get(k) for k in cfg.run_settings()}
                 if made != cfg.run_settings():
                     other.append((path, made))
                     if not overwrite:

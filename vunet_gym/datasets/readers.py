@@ -57,6 +57,10 @@ def episode_files(root: str, kinds: Sequence[str] | str, split: str) -> list[str
             if e["kind"] in kinds and e["split"] == split]
 
 
+OPTIONAL = ("people", "false_stop", "miss")
+"""Per-frame datasets only some episode files hold (``load_episode`` reads them where there)."""
+
+
 def _frame_count(path: str) -> int:
     """Frames of an episode file, read without loading them; ``OSError`` naming the file."""
     try:
@@ -68,7 +72,8 @@ def _frame_count(path: str) -> int:
 
 def load_episode(path: str, depth: bool = False) -> dict[str, np.ndarray]:
     """All arrays of one episode file (``floor`` (T, 128, 128) bool and ``free_distance`` (T,)
-    float32 metres among them, and ``people`` (T, n, 2) where the file has them); raises
+    float32 metres among them, and ``people`` (T, n, 2), ``false_stop`` and ``miss`` (T,) bool
+    where the file has them); raises
     ``OSError`` naming the file if it is unusable (a file from before the dense labels:
     regenerate it)."""
     keys = ["images", "twist", "odom_twist", "pose", "traversable", "floor", "free_distance",
@@ -76,7 +81,7 @@ def load_episode(path: str, depth: bool = False) -> dict[str, np.ndarray]:
     try:
         with h5py.File(path, "r") as f:
             data = {k: f[k][:] for k in keys + (["depth"] if depth else [])
-                    + (["people"] if "people" in f else [])}
+                    + [k for k in OPTIONAL if k in f]}
     except (OSError, KeyError) as err:
         raise OSError(f"episode file {path} is missing or corrupt: {err}") from err
     n = len(data["images"])
@@ -230,13 +235,17 @@ class FutureFloor(Dataset):
 
     @classmethod
     def from_episodes(cls, root: str, kinds: Sequence[str] | str, split: str, steps: int,
-                      stride: int = 1, people: bool = False) -> FutureFloor:
+                      stride: int = 1, people: bool = False,
+                      wrong_only: bool = False) -> FutureFloor:
         """Every ``stride``-th frame t >= 1 of the episodes of ``kinds`` in ``split``;
-        ``people``: with the people's discs (files generated with people's positions)."""
+        ``people``: with the people's discs (files generated with people's positions);
+        ``wrong_only``: only the frames at which the shield was wrong against the oracle
+        (``false_stop`` or ``miss``: files of the shielded kinds), every one of them."""
         paths = episode_files(root, kinds, split)
         if not paths:
             raise ValueError(f"no episodes of {kinds} in split {split!r} under {root!r}")
-        frames = [range(1, _frame_count(path), stride) for path in paths]
+        frames = [_wrong_frames(path) if wrong_only else range(1, _frame_count(path), stride)
+                  for path in paths]
         n, size = sum(map(len, frames)), 128
         images = np.empty((n, 2, size, size, 3), np.uint8)  # filled in place: no second copy
         twists = np.empty((n, 2), np.float32)
@@ -267,6 +276,18 @@ class FutureFloor(Dataset):
         if self.person is not None:
             item["person"] = torch.from_numpy(self.person[i])
         return item
+
+
+def _wrong_frames(path: str) -> np.ndarray:
+    """Frames t >= 1 of a shielded episode file with ``false_stop`` or ``miss``; ``OSError``
+    naming the file if it has neither."""
+    try:
+        with h5py.File(path, "r") as f:
+            wrong = f["false_stop"][:] | f["miss"][:]
+    except (OSError, KeyError) as err:
+        raise OSError(f"episode file {path} holds no shield verdicts (false_stop, miss): "
+                      f"generate it with a shielded kind (onpolicy): {err}") from err
+    return np.flatnonzero(wrong[1:]) + 1
 
 
 def balanced_targets(episodes: Sequence[dict[str, np.ndarray]], per_class: int, before: int = 4,

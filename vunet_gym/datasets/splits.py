@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-KINDS = ("gs2", "gs3", "gs3-moving", "ped", "close", "doorway")
+KINDS = ("gs2", "gs3", "gs3-moving", "ped", "close", "doorway", "onpolicy")
 SPLITS = ("train", "val", "test")
 POOL_SEED, POOL_SIZE = 45, 60
 """The evaluation pool: buildings ``1000 * POOL_SEED + k``, k < ``POOL_SIZE``, of a run seed no

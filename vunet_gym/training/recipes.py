@@ -120,6 +120,7 @@ DNET_FAMILY = {"dnet": "unet+s+m", "dnet-ed+s+m": "ed+s+m", "dnet-unet+s": "unet
 FUTURE_FLOORNETS = ("floornet-future", "floornet-future-wide")
 NAMES = (*SNET_FAMILY, *DNET_FAMILY, "gonet", "gonet-t", "floornet", *FUTURE_FLOORNETS)
 FLOOR_KINDS = {"gs2": 1, "gs3": 4, "ped": 2}  # FloorNet's real frames: kind -> frame stride
+AGGREGATE_REPEAT = 8  # times an epoch holds each aggregated on-policy frame (``aggregate``)
 FUTURE_FLOOR_KINDS = {"gs2": 1, "gs3": 2, "gs3-moving": 1, "ped": 1}  # floornet-future's
 FUTURE_FLOOR_NEAR_WEIGHT = 3.0  # floornet-future: extra weight of the floor within 1.5 m
 FUTURE_KINDS, FUTURE_STRIDE, FUTURE_STEPS = ("gs2", "ped"), 6, 4  # its VUNet-predicted frames
@@ -252,6 +253,7 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
                 edge_weight: float = 0.0, edges: str = "label", full_res: bool = False,
                 footprint_weight: float = 0.0, people_head: bool = False,
                 extra_kinds: tuple[str, ...] = (), init_from: str | Path | None = None,
+                aggregate: tuple[str, ...] = (), aggregate_repeat: int = AGGREGATE_REPEAT,
                 progress: bool = True, restart: bool = False) -> dict[str, Any]:
     """Train ``name`` (see the module docstring), save its weights and card; returns the card.
     ``weights_dir`` None: ``RUNS/weights``; ``width`` None: ``WIDTHS``, else
@@ -272,7 +274,11 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
     more data kinds whose every training frame it also trains on (e.g. ``("doorway",)``; the
     validation frames stay those of ``FUTURE_FLOOR_KINDS``, so validation scores compare);
     ``init_from`` (floornet-future): a trained net of the same architecture to fine-tune, which
-    may lack the people head (:meth:`~vunet_gym.models.floornet.FloorNetModel.start_from`).
+    may lack the people head (:meth:`~vunet_gym.models.floornet.FloorNetModel.start_from`);
+    ``aggregate`` (floornet-future): folders of ``onpolicy`` data
+    (:mod:`vunet_gym.datasets.generate`) whose training frames at which the shield was wrong
+    against the oracle it also trains on, each ``aggregate_repeat`` times an epoch (they are a
+    few hundred among tens of thousands).
     A rerun resumes from ``RUNS/NAME``'s checkpoints if its settings match (else ValueError
     naming them); ``restart`` starts afresh."""
     if name not in NAMES:
@@ -293,6 +299,10 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
     if extra_kinds and name not in FUTURE_FLOORNETS:
         raise ValueError(f"extra_kinds applies to {', '.join(FUTURE_FLOORNETS)}, not to "
                          f"{name!r}")
+    if aggregate and name not in FUTURE_FLOORNETS:
+        raise ValueError(f"aggregate applies to {', '.join(FUTURE_FLOORNETS)}, not to {name!r}")
+    if aggregate_repeat < 1:
+        raise ValueError(f"aggregate_repeat must be >= 1, got {aggregate_repeat}")
     if init_from is not None and name not in FUTURE_FLOORNETS:
         raise ValueError(f"init_from applies to {', '.join(FUTURE_FLOORNETS)}, not to {name!r}")
     if people_head and name not in FUTURE_FLOORNETS:
@@ -357,10 +367,18 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
             strides = {"train": FUTURE_FLOOR_KINDS | dict.fromkeys(extra_kinds, 1),
                        "val": FUTURE_FLOOR_KINDS}
             kinds = sorted(strides["train"])
-            train, val = (ConcatDataset([FutureFloor.from_episodes(
-                data, k, s, FUTURE_STEPS + 1, stride,
-                people=(edges == "people" or people_head) and s == "train")
-                for k, stride in strides[s].items()]) for s in ("train", "val"))
+            people = edges == "people" or people_head
+            train, val = ([FutureFloor.from_episodes(data, k, s, FUTURE_STEPS + 1, stride,
+                                                     people=people and s == "train")
+                           for k, stride in strides[s].items()] for s in ("train", "val"))
+            wrong = [FutureFloor.from_episodes(folder, "onpolicy", "train", FUTURE_STEPS + 1,
+                                               people=people, wrong_only=True)
+                     for folder in aggregate]
+            if aggregate:
+                identity["aggregate"] = {"folders": [str(Path(f).resolve()) for f in aggregate],
+                                         "frames": [len(w) for w in wrong],
+                                         "repeat": aggregate_repeat}
+            train, val = ConcatDataset(train + wrong * aggregate_repeat), ConcatDataset(val)
             model = FloorNetModel(width, 128, frames=2, steps=FUTURE_STEPS + 1, full_res=full_res,
                                   people=people_head)
             if init_from is not None:
@@ -374,6 +392,8 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
             card = _card(name, data, kinds, results, config, len(train))
             if init_from is not None:
                 card["init_from"] = {"file": init_from.name, "sha256": identity["init_from"]}
+            if aggregate:
+                card["aggregate"] = identity["aggregate"]
             _save(FloorNet(model), path, card)
         elif name in DNET_FAMILY:
             kinds = ["gs3"]
