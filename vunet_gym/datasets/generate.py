@@ -20,8 +20,9 @@ Kinds (each a sequence of frames at the 1/3 s control period):
   shield in mode ``ONPOLICY_MODES[i // 12 % 2]``, with ``--shield-weights`` (default: the
   shipped FloorNet-future). Each frame is judged against the oracle (the simulator's look-ahead,
   :func:`~vunet_gym.shields.oracle_shield.judge_proposal`): ``false_stop`` where the shield
-  changed a proposal the oracle finds safe, ``miss`` where it let the robot move on an action
-  the oracle finds unsafe; ``vunet-gym train floornet-future --aggregate DIR`` trains on those
+  changed a proposal the oracle finds safe (the evaluation's false stop), ``miss`` where the
+  action it let through, held over its stop window (``stop_steps`` + 1 periods), collides or
+  falls; ``vunet-gym train floornet-future --aggregate DIR`` trains on those
   frames (:class:`~vunet_gym.datasets.readers.FutureFloor` ``wrong_only``);
 - ``doorway``: doorways between rooms, every room with its own floor material: the evaluation's
   careful driver starts 0.3-1.5 m before a door, facing through it, its goal 1-2 m into the
@@ -176,14 +177,14 @@ def _shielded_step(env, action: np.ndarray) -> tuple[tuple, bool, bool]:
     miss), judged by the oracle as the module docstring says."""
     from vunet_gym.shields.oracle_shield import judge_proposal
 
-    world, rule = env.unwrapped, (env.horizon, env.p_min, env.stop_steps)
-    verdict = env.assess(action)
-    proposed_safe = judge_proposal(world, verdict["proposed"], *rule)[1]
-    executed_safe = (judge_proposal(world, verdict["executed"], *rule)[1]
-                     if verdict["intervened"] else proposed_safe)
+    world, verdict = env.unwrapped, env.assess(action)
+    false_stop = verdict["intervened"] and judge_proposal(
+        world, verdict["proposed"], env.horizon, env.p_min, env.stop_steps)[1]
+    window = env.stop_steps + 1  # the periods the shield's stop rule vouches for
     moves = bool(np.any(verdict["executed"] != 0))
-    false_stop = bool(verdict["intervened"] and proposed_safe)
-    return env.apply(verdict), false_stop, moves and not executed_safe
+    miss = moves and judge_proposal(world, verdict["executed"], window, env.p_min,
+                                    env.stop_steps)[0]
+    return env.apply(verdict), bool(false_stop), bool(miss)
 
 
 _UNRECORDED = {"physics": "dynamic", "looks": "default"}
