@@ -461,7 +461,8 @@ def test_training_on_people_discs_refuses_files_without_positions(tmp_path):
 def test_aggregation_trains_on_the_frames_the_shield_got_wrong(tiny_data, tmp_path):
     """A barely trained net behind the floor shield is often wrong against the oracle; the
     ``onpolicy`` episodes it drives record those frames, and training with ``aggregate`` adds
-    exactly them (``aggregate_repeat`` times) to the training windows."""
+    exactly them to the training windows: false stops ``aggregate_repeat`` times, misses
+    ``miss_repeat`` times."""
     from vunet_gym.datasets.generate import GenConfig, generate
     from vunet_gym.datasets.readers import FutureFloor, episode_files, load_episode
     from vunet_gym.training.recipes import train_model
@@ -472,19 +473,26 @@ def test_aggregation_trains_on_the_frames_the_shield_got_wrong(tiny_data, tmp_pa
     rollouts = str(tmp_path / "round1")
     generate(GenConfig("onpolicy", rollouts, episodes=3, steps=10, buildings=7, seed=2,
                        shield_weights=base["weights"]), progress=False, splits=("train",))
-    wrong = sum(int((ep["false_stop"][1:] | ep["miss"][1:]).sum())
-                for ep in map(load_episode, episode_files(rollouts, "onpolicy", "train")))
-    assert wrong > 0
-    frames = FutureFloor.from_episodes(rollouts, "onpolicy", "train", 5, wrong_only=True)
-    assert len(frames) == wrong
+    eps = [load_episode(p) for p in episode_files(rollouts, "onpolicy", "train")]
+    misses = sum(int(ep["miss"][1:].sum()) for ep in eps)
+    stops = sum(int((ep["false_stop"][1:] & ~ep["miss"][1:]).sum()) for ep in eps)
+    assert stops + misses > 0
+    for wrong, n in (("any", stops + misses), ("miss", misses), ("false_stop", stops)):
+        assert len(FutureFloor.from_episodes(rollouts, "onpolicy", "train", 5,
+                                             wrong=wrong)) == n
     plain = train_model("floornet-future", tiny_data, runs=str(runs / "plain"), width=4,
                         epochs=1, batch_size=8, max_steps_per_epoch=1, progress=False)
     card = train_model("floornet-future", tiny_data, runs=str(runs / "agg"), width=4, epochs=1,
                        batch_size=8, max_steps_per_epoch=1, aggregate=(rollouts,),
-                       aggregate_repeat=3, init_from=base["weights"], progress=False)
-    assert card["aggregate"]["frames"] == [wrong] and card["aggregate"]["repeat"] == 3
-    assert card["data"]["train_windows"] == plain["data"]["train_windows"] + 3 * wrong
+                       aggregate_repeat=3, miss_repeat=5, init_from=base["weights"],
+                       progress=False)
+    agg = card["aggregate"]
+    assert (agg["false_stops"], agg["misses"], agg["repeat"], agg["miss_repeat"]) == \
+        ([stops], [misses], 3, 5)
+    assert card["data"]["train_windows"] == plain["data"]["train_windows"] + 3 * stops + 5 * misses
     with pytest.raises(OSError, match="holds no shield verdicts"):
-        FutureFloor.from_episodes(tiny_data, "gs2", "train", 5, wrong_only=True)
+        FutureFloor.from_episodes(tiny_data, "gs2", "train", 5, wrong="any")
+    with pytest.raises(ValueError, match="wrong must be None or one of"):
+        FutureFloor.from_episodes(rollouts, "onpolicy", "train", 5, wrong="stops")
     with pytest.raises(ValueError, match="aggregate applies to floornet-future"):
         train_model("floornet", tiny_data, runs=str(runs), aggregate=(rollouts,))

@@ -84,7 +84,8 @@ def _train(args: argparse.Namespace) -> None:
                            footprint_weight=args.footprint_weight,
                            people_head=args.people_head, extra_kinds=args.extra_kinds,
                            init_from=args.init_from, aggregate=args.aggregate,
-                           aggregate_repeat=args.aggregate_repeat, restart=args.restart)
+                           aggregate_repeat=args.aggregate_repeat,
+                           miss_repeat=args.miss_repeat, restart=args.restart)
         if not distributed.is_main():
             return
     for stage, r in card["training"].items():
@@ -299,6 +300,9 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--aggregate-repeat", type=int, default=AGGREGATE_REPEAT,
                        help=f"times an epoch holds each aggregated frame (default: "
                        f"{AGGREGATE_REPEAT})")
+    train.add_argument("--miss-repeat", type=int, default=None,
+                       help="times an epoch holds each aggregated miss (default: "
+                       "--aggregate-repeat; misses are 10-40x rarer than false stops)")
     train.add_argument("--batch-size", type=int, default=80, help="examples per step "
                        "(default: 80, the paper's)")
     train.add_argument("--max-steps", type=int, default=None,

@@ -23,7 +23,7 @@ Kinds (each a sequence of frames at the 1/3 s control period):
   changed a proposal the oracle finds safe (the evaluation's false stop), ``miss`` where the
   action it let through, held over its stop window (``stop_steps`` + 1 periods), collides or
   falls; ``vunet-gym train floornet-future --aggregate DIR`` trains on those
-  frames (:class:`~vunet_gym.datasets.readers.FutureFloor` ``wrong_only``);
+  frames (:class:`~vunet_gym.datasets.readers.FutureFloor` ``wrong``);
 - ``doorway``: doorways between rooms, every room with its own floor material: the evaluation's
   careful driver starts 0.3-1.5 m before a door, facing through it, its goal 1-2 m into the
   next room, and the episode ends at the goal (static buildings). FloorNet-future reads a floor

@@ -236,15 +236,18 @@ class FutureFloor(Dataset):
     @classmethod
     def from_episodes(cls, root: str, kinds: Sequence[str] | str, split: str, steps: int,
                       stride: int = 1, people: bool = False,
-                      wrong_only: bool = False) -> FutureFloor:
+                      wrong: str | None = None) -> FutureFloor:
         """Every ``stride``-th frame t >= 1 of the episodes of ``kinds`` in ``split``;
         ``people``: with the people's discs (files generated with people's positions);
-        ``wrong_only``: only the frames at which the shield was wrong against the oracle
-        (``false_stop`` or ``miss``: files of the shielded kinds), every one of them."""
+        ``wrong`` (files of the shielded kinds): only the frames at which the shield was wrong
+        against the oracle, every one of them: ``"any"``, ``"miss"`` (``miss``) or
+        ``"false_stop"`` (``false_stop`` but not ``miss``, so the two are disjoint)."""
+        if wrong not in (None, *WRONG):
+            raise ValueError(f"wrong must be None or one of {WRONG}, got {wrong!r}")
         paths = episode_files(root, kinds, split)
         if not paths:
             raise ValueError(f"no episodes of {kinds} in split {split!r} under {root!r}")
-        frames = [_wrong_frames(path) if wrong_only else range(1, _frame_count(path), stride)
+        frames = [_wrong_frames(path, wrong) if wrong else range(1, _frame_count(path), stride)
                   for path in paths]
         n, size = sum(map(len, frames)), 128
         images = np.empty((n, 2, size, size, 3), np.uint8)  # filled in place: no second copy
@@ -278,16 +281,21 @@ class FutureFloor(Dataset):
         return item
 
 
-def _wrong_frames(path: str) -> np.ndarray:
-    """Frames t >= 1 of a shielded episode file with ``false_stop`` or ``miss``; ``OSError``
-    naming the file if it has neither."""
+WRONG = ("any", "miss", "false_stop")
+"""The wrong frames ``FutureFloor.from_episodes`` can take (its ``wrong``)."""
+
+
+def _wrong_frames(path: str, wrong: str) -> np.ndarray:
+    """Frames t >= 1 of a shielded episode file that are ``wrong`` (one of ``WRONG``);
+    ``OSError`` naming the file if it holds no verdicts."""
     try:
         with h5py.File(path, "r") as f:
-            wrong = f["false_stop"][:] | f["miss"][:]
+            false_stop, miss = f["false_stop"][:], f["miss"][:]
     except (OSError, KeyError) as err:
         raise OSError(f"episode file {path} holds no shield verdicts (false_stop, miss): "
                       f"generate it with a shielded kind (onpolicy): {err}") from err
-    return np.flatnonzero(wrong[1:]) + 1
+    mask = {"any": false_stop | miss, "miss": miss, "false_stop": false_stop & ~miss}[wrong]
+    return np.flatnonzero(mask[1:]) + 1
 
 
 def balanced_targets(episodes: Sequence[dict[str, np.ndarray]], per_class: int, before: int = 4,

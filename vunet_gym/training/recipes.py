@@ -254,6 +254,7 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
                 footprint_weight: float = 0.0, people_head: bool = False,
                 extra_kinds: tuple[str, ...] = (), init_from: str | Path | None = None,
                 aggregate: tuple[str, ...] = (), aggregate_repeat: int = AGGREGATE_REPEAT,
+                miss_repeat: int | None = None,
                 progress: bool = True, restart: bool = False) -> dict[str, Any]:
     """Train ``name`` (see the module docstring), save its weights and card; returns the card.
     ``weights_dir`` None: ``RUNS/weights``; ``width`` None: ``WIDTHS``, else
@@ -278,7 +279,8 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
     ``aggregate`` (floornet-future): folders of ``onpolicy`` data
     (:mod:`vunet_gym.datasets.generate`) whose training frames at which the shield was wrong
     against the oracle it also trains on, each ``aggregate_repeat`` times an epoch (they are a
-    few hundred among tens of thousands).
+    few hundred among tens of thousands), the misses ``miss_repeat`` times (None: as often; the
+    false stops outnumber them 10-40 to 1).
     A rerun resumes from ``RUNS/NAME``'s checkpoints if its settings match (else ValueError
     naming them); ``restart`` starts afresh."""
     if name not in NAMES:
@@ -301,8 +303,10 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
                          f"{name!r}")
     if aggregate and name not in FUTURE_FLOORNETS:
         raise ValueError(f"aggregate applies to {', '.join(FUTURE_FLOORNETS)}, not to {name!r}")
-    if aggregate_repeat < 1:
-        raise ValueError(f"aggregate_repeat must be >= 1, got {aggregate_repeat}")
+    miss_repeat = aggregate_repeat if miss_repeat is None else miss_repeat
+    if aggregate_repeat < 1 or miss_repeat < 1:
+        raise ValueError(f"aggregate_repeat and miss_repeat must be >= 1, got "
+                         f"{aggregate_repeat}, {miss_repeat}")
     if init_from is not None and name not in FUTURE_FLOORNETS:
         raise ValueError(f"init_from applies to {', '.join(FUTURE_FLOORNETS)}, not to {name!r}")
     if people_head and name not in FUTURE_FLOORNETS:
@@ -371,14 +375,17 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
             train, val = ([FutureFloor.from_episodes(data, k, s, FUTURE_STEPS + 1, stride,
                                                      people=people and s == "train")
                            for k, stride in strides[s].items()] for s in ("train", "val"))
-            wrong = [FutureFloor.from_episodes(folder, "onpolicy", "train", FUTURE_STEPS + 1,
-                                               people=people, wrong_only=True)
-                     for folder in aggregate]
+            wrong = {w: [FutureFloor.from_episodes(folder, "onpolicy", "train",
+                                                   FUTURE_STEPS + 1, people=people, wrong=w)
+                         for folder in aggregate] for w in ("false_stop", "miss")}
             if aggregate:
-                identity["aggregate"] = {"folders": [str(Path(f).resolve()) for f in aggregate],
-                                         "frames": [len(w) for w in wrong],
-                                         "repeat": aggregate_repeat}
-            train, val = ConcatDataset(train + wrong * aggregate_repeat), ConcatDataset(val)
+                identity["aggregate"] = {
+                    "folders": [str(Path(f).resolve()) for f in aggregate],
+                    "false_stops": [len(w) for w in wrong["false_stop"]],
+                    "misses": [len(w) for w in wrong["miss"]],
+                    "repeat": aggregate_repeat, "miss_repeat": miss_repeat}
+            train = train + wrong["false_stop"] * aggregate_repeat + wrong["miss"] * miss_repeat
+            train, val = ConcatDataset(train), ConcatDataset(val)
             model = FloorNetModel(width, 128, frames=2, steps=FUTURE_STEPS + 1, full_res=full_res,
                                   people=people_head)
             if init_from is not None:
