@@ -11,9 +11,9 @@ Kinds (each a sequence of frames at the 1/3 s control period):
   (:class:`~vunet_gym.envs.drivers.PersistentReckless`) held by the shipped floor shield in
   multi-path in static buildings, so the robot slows, creeps up to walls and furniture and turns
   away at close range, where the shield's maps fail. Its frames depend on the floor shield's
-  weights and runtime at generation time (not recorded in the files: regenerate it into a new
-  folder after retraining FloorNet-future); the labels, as everywhere, are the simulator's;
-- ``onpolicy``: the shipped floor shield's own mistakes, for aggregating them into
+  weights (recorded, as for ``onpolicy``) and runtime at generation time; the labels, as
+  everywhere, are the simulator's;
+- ``onpolicy``: the floor shield's own mistakes, for aggregating them into
   FloorNet-future's training (DAgger-style): episode i drives scenario ``i % 3`` (Static,
   Pedestrians, Crossing) with driver ``ONPOLICY_DRIVERS[i // 3 % 4]`` (the evaluation's
   careful, noisy and reckless teleoperators and the data sets' joypad one) through the floor
