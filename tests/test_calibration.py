@@ -39,5 +39,8 @@ def test_the_rule_certifies_else_minimises_the_bound_within_the_false_stop_budge
     # none within the budget either: the most conservative
     pick = choose([point(0.9, 8, 0.05), point(0.7, 17, 0.04)])
     assert pick["p_min"] == 0.9 and "most conservative" in pick["rule"]
+    # a threshold whose careful driver was not run is never within the budget
+    pick = choose([point(0.9, 14, 0.01), point(0.8, 12, None)])
+    assert pick["p_min"] == 0.9 and "lowest bound" in pick["rule"]
     with pytest.raises(ValueError, match="no threshold has reckless"):
         choose([point(0.8, 0, 0.0, episodes=0)])

@@ -46,7 +46,8 @@ def choose(points: list[dict[str, Any]], alpha: float = ALPHA, delta: float = DE
            max_false_stops: float = MAX_FALSE_STOPS) -> dict[str, Any]:
     """Apply the rule (module docstring) to one shield's ``points``: dicts with ``p_min``,
     ``misses`` and ``episodes`` (the reckless driver's) and ``worst_false_stop_rate`` (its
-    careful cells' highest). Returns ``{"p_min", "bound", "confidence", "certified" (U <=
+    careful cells' highest; None, no careful cell: its false stops are unmeasured, so it is
+    never within the budget). Returns ``{"p_min", "bound", "confidence", "certified" (U <=
     alpha), "rule" (which branch picked), "points": [point + "bound"]}``."""
     usable = [p for p in points if p.get("episodes")]
     if not usable:
@@ -55,7 +56,8 @@ def choose(points: list[dict[str, Any]], alpha: float = ALPHA, delta: float = DE
     scored = sorted(({**p, "bound": miss_bound(p["misses"], p["episodes"], confidence)}
                      for p in usable), key=lambda p: p["p_min"])
     certified = [p for p in scored if p["bound"] <= alpha]
-    affordable = [p for p in scored if (p.get("worst_false_stop_rate") or 0.0) <= max_false_stops]
+    affordable = [p for p in scored if p.get("worst_false_stop_rate") is not None
+                  and p["worst_false_stop_rate"] <= max_false_stops]
     if certified:
         pick, rule = certified[0], f"lowest p_min with bound <= {alpha:g}"
     elif affordable:
