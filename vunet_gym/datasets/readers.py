@@ -256,6 +256,8 @@ class FutureFloor(Dataset):
         person = np.empty((n, steps, size, size), bool) if people else None
         i = 0
         for path, times in zip(paths, frames, strict=True):
+            if not len(times):  # e.g. an episode without a wrong frame: nothing to load
+                continue
             ep = load_episode(path)
             if people and "people" not in ep:
                 raise OSError(f"episode file {path} has no people's positions: regenerate the "
