@@ -28,6 +28,11 @@ pixel or two cannot resolve. The driver's own rows keep the disc, so a careful d
 stopped for passing close to a wall, and after ``hold_steps`` stops in a row the paths lose the
 margin too, so a tight doorway the shield would only steer through does not become a hold.
 
+Near-field memory (``memory_steps``): the maps are lowered to what the last periods' maps said
+about the floor within ``memory_reach`` of the robot (:class:`~vunet_gym.shields.floor_memory.
+FloorMemory`, moved by odometry), so an obstacle the net saw from further away still counts
+when, close up, it fills the bottom of the lens and the net reads it as floor.
+
 The env must give ``image`` and ``prev_image`` uint8 (S, S, 3) (the fisheye view at the net's
 ``image_size``) and ``twist`` (2,) float, as for :class:`~vunet_gym.shields.VUNetShield`.
 """
@@ -42,6 +47,7 @@ import numpy as np
 from vunet_gym.envs.constants import CONTROL_PERIOD
 from vunet_gym.models.footprint import FOOTPRINT_MARGIN, LOOKAHEAD, path_masks
 from vunet_gym.shields.base import Entry, PredictionError, Shield
+from vunet_gym.shields.floor_memory import MEMORY_REACH, FloorMemory
 from vunet_gym.shields.vunet_shield import _pretrained
 
 FLOOR_WEIGHTS = {"multipath": "floornet-future-wide", "early_warning": "floornet-future-wide"}
@@ -72,6 +78,9 @@ calls floor, the creep's p(t) reads 0.57-0.62, under p_min 0.8. At 0.5, 20 episo
 Static / Pedestrians / Crossing: careful false stops 20.6 / 11.7 / 11.3 % against 31.4 / 16.5 /
 20.3 % (multi-path) and 4.8 / 3.6 / 4.9 % against 14.6 / 3.7 / 5.1 % (early warning), the same
 reckless charges hitting (9 and 1 of 60)."""
+
+MEMORY_STEPS = 0
+"""Periods the near-field memory keeps a map by default (module docstring); 0 = no memory."""
 
 STEER_MARGIN = 0.05
 """Metres added to the disc's radius on the paths the shield steers into (multi-path, until a
@@ -127,6 +136,8 @@ class FloorShield(Shield):
             False scores each row on its own travel plus ``lookahead``.
         steer_margin: multi-path: metres added to the disc's radius on the paths the shield
             steers into, until a hold (``STEER_MARGIN``; module docstring); 0 = the disc.
+        memory_steps: periods the near-field memory keeps a map (module docstring); 0 = none.
+        memory_reach: metres from the robot's centre the memory covers.
     """
 
     def __init__(self, env: gym.Env, mode: str = "multipath",
@@ -134,12 +145,15 @@ class FloorShield(Shield):
                  lookahead: float = LOOKAHEAD,
                  p_min: float | None = None, p_creep: float | None = None,
                  keep_reach: bool = True, steer_margin: float = STEER_MARGIN,
+                 memory_steps: int = MEMORY_STEPS, memory_reach: float = MEMORY_REACH,
                  **shield_kwargs: Any) -> None:
         gym.utils.RecordConstructorArgs.__init__(self, mode=mode, floornet=floornet,
                                                  weights=weights, lookahead=lookahead,
                                                  p_min=p_min, p_creep=p_creep,
                                                  keep_reach=keep_reach,
-                                                 steer_margin=steer_margin, **shield_kwargs,
+                                                 steer_margin=steer_margin,
+                                                 memory_steps=memory_steps,
+                                                 memory_reach=memory_reach, **shield_kwargs,
                                                  _disable_deepcopy=True)
         p_min = FLOOR_P_MIN.get(mode, FLOOR_P_MIN["multipath"]) if p_min is None else p_min
         if p_creep is None and FLOOR_P_CREEP.get(mode) is not None:
@@ -158,6 +172,11 @@ class FloorShield(Shield):
         if not steer_margin >= 0.0:
             raise ValueError(f"steer_margin must be >= 0 m, got {steer_margin}")
         self.lookahead, self.keep_reach, self.steer_margin = lookahead, keep_reach, steer_margin
+        if memory_steps < 0:
+            raise ValueError(f"memory_steps must be >= 0, got {memory_steps}")
+        self.memory = (FloorMemory(self.floornet.image_size, memory_steps, memory_reach)
+                       if memory_steps else None)
+        self._seen: np.ndarray | None = None  # the current view's map "now", once scored
         self._proposed = np.zeros(2)
         self.image_size = self.floornet.image_size
         self.observation_hint = (f"Make the env with image_view='fisheye' and image_size="
@@ -169,6 +188,21 @@ class FloorShield(Shield):
         """``image``, ``prev_image`` uint8 (S, S, 3) with S = ``image_size``; ``twist`` (2,)."""
         frame = Entry((self.image_size, self.image_size, 3), np.uint8)
         return {"image": frame, "prev_image": frame, "twist": Entry((2,), np.floating)}
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        if self.memory is not None:
+            self.memory.clear()
+        self._seen = None
+        return super().reset(seed=seed, options=options)
+
+    def apply(self, verdict: dict[str, Any]):
+        """``Shield.apply``; the near-field memory keeps the view just left and moves on by the
+        new observation's twist."""
+        out = super().apply(verdict)
+        if self.memory is not None:
+            self.memory.remember(self._seen, out[0]["twist"])
+        self._seen = None
+        return out
 
     def candidates(self, proposed: np.ndarray) -> tuple[tuple[str, ...], np.ndarray]:
         """The base class's rows; remembers ``proposed`` for the slowed rows' reach."""
@@ -205,5 +239,9 @@ class FloorShield(Shield):
         expected = (1, self.floornet.steps, self.image_size, self.image_size)
         if maps.shape != expected:
             raise PredictionError(f"FloorNet returned shape {maps.shape}, expected {expected}")
-        return path_probabilities(maps[0, :self.horizon + 1], twists[:, 0],
+        maps = maps[0, :self.horizon + 1]
+        if self.memory is not None:
+            self._seen = maps[0]
+            maps = np.minimum(maps, self.memory.recall()[None])
+        return path_probabilities(maps, twists[:, 0],
                                   self.lookaheads(twists[:, 0]), self.margins(twists[:, 0]))

@@ -198,8 +198,10 @@ def test_cells_are_keyed_by_runtime_precision_torch_and_code(tmp_path, monkeypat
                                 "complete": False}))
     with pytest.raises(ValueError, match=f"precision: '{other}' there, '{here['precision']}'"):
         ev.run_cell(cfg, "Static", "careful", "vunet", float("nan"))
-    monkeypatch.setattr(ev, "source_digest", lambda: "another-code")
-    assert cfg.cell_key("oracle", float("nan"))["code"] == "another-code"
+    assert cfg.cell_key("none", float("nan"))["code"] != here["code"]  # no shields nor models
+    monkeypatch.setattr(ev, "source_digest", lambda shielded=True: f"another-code-{shielded}")
+    assert cfg.cell_key("oracle", float("nan"))["code"] == "another-code-True"
+    assert cfg.cell_key("none", float("nan"))["code"] == "another-code-False"
 
 
 def test_operating_curve_pools_the_cells_of_each_threshold(tmp_path, monkeypatch):

@@ -329,9 +329,9 @@ def test_fine_tuning_adds_a_people_head_that_starts_as_the_source_floor_maps(tin
     floor, person = model.parts(x, twist)
     assert torch.equal(floor, source.parts(x, twist)[0])
     assert (torch.sigmoid(person) < 0.01).all()  # no person anywhere yet
-    with pytest.raises(ValueError, match="only a people head may be added"):
+    with pytest.raises(ValueError, match="only a people head or the alignment may be added"):
         FloorNetModel(8, 128, frames=2, steps=5).start_from(source)  # another width
-    with pytest.raises(ValueError, match="only a people head may be added"):
+    with pytest.raises(ValueError, match="only a people head or the alignment may be added"):
         source.start_from(model)  # a head cannot be dropped
 
     runs = tmp_path / "runs"

@@ -14,18 +14,19 @@ WEIGHTS_DIR = _PACKAGE / "weights"
 
 
 @functools.cache
-def source_digest() -> str:
+def source_digest(shielded: bool = True) -> str:
     """First 12 hex digits of the SHA-256 over the Python sources a closed-loop episode depends
-    on (as installed, in a fixed order): the world (envs), the shields, the models and the
-    episode loop (evaluation/closed_loop.py). A change there gives another digest; the
-    summaries and reports of the evaluation, the CLI, apps, benchmarks, training and docs do not
-    enter."""
+    on (as installed, in a fixed order): the world (envs) and the episode loop
+    (evaluation/closed_loop.py), and for a shielded episode (``shielded``) the shields and the
+    models too. A change there gives another digest; the summaries and reports of the
+    evaluation, the CLI, apps, benchmarks, training and docs do not enter."""
     import vunet_gym.envs
     import vunet_gym.shields
 
     digest = hashlib.sha256()
-    roots = (Path(vunet_gym.envs.__file__).parent, Path(vunet_gym.shields.__file__).parent,
-             _PACKAGE / "models")
+    roots = (Path(vunet_gym.envs.__file__).parent,)
+    if shielded:
+        roots += (Path(vunet_gym.shields.__file__).parent, _PACKAGE / "models")
     files = [(root, path) for root in roots for path in sorted(root.rglob("*.py"))]
     files.append((_PACKAGE / "evaluation", _PACKAGE / "evaluation" / "closed_loop.py"))
     for root, path in files:

@@ -82,7 +82,8 @@ def _train(args: argparse.Namespace) -> None:
                            transplant=args.transplant, edge_weight=args.edge_weight,
                            edges=args.edges, full_res=args.full_res,
                            footprint_weight=args.footprint_weight,
-                           people_head=args.people_head, extra_kinds=args.extra_kinds,
+                           people_head=args.people_head, aligned=args.aligned,
+                           extra_kinds=args.extra_kinds,
                            init_from=args.init_from, aggregate=args.aggregate,
                            aggregate_repeat=args.aggregate_repeat,
                            miss_repeat=args.miss_repeat, restart=args.restart)
@@ -283,6 +284,11 @@ def build_parser() -> argparse.ArgumentParser:
                        help="floornet-future, floornet-future-wide: maps of people's discs beside "
                        "the floor's, combined into the maps the shield reads (needs data "
                        "generated with the people's positions; default: off)")
+    train.add_argument("--aligned", action="store_true",
+                       help="floornet-future, floornet-future-wide: resample the previous frame "
+                       "into the current view through the floor plane by the measured twist "
+                       "before the net, so that what stands above the floor shows its motion "
+                       "parallax (default: off)")
     train.add_argument("--extra-kinds", type=csv_choices(KINDS), default=(),
                        metavar="KIND[,KIND]",
                        help="floornet-future, floornet-future-wide: also train on every training "

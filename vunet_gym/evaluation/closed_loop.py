@@ -94,12 +94,13 @@ class EvalConfig:
 
     def cell_key(self, shield: str, depth_threshold: float) -> dict[str, Any]:
         """What a cell's episodes depend on (more ``episodes`` extend a cell), with the
-        shield's effective stop and steer windows, so a changed default never reuses a cell."""
+        shield's effective stop and steer windows, so a changed default never reuses a cell;
+        an unshielded cell's code digest leaves the shields and models out."""
         from vunet_gym.shields.base import HORIZON, windows
 
         key = {"max_steps": self.max_steps, "seed": self.seed, "split": self.split,
                "buildings": held_out_buildings(self.split), "vunet_gym": __version__,
-               "code": source_digest()}
+               "code": source_digest(shielded=shield != "none")}
         if shield != "none":
             stop, steer = windows(self.mode, self.extra.get("horizon", HORIZON),
                                   self.extra.get("stop_steps"), self.extra.get("steer_steps"))

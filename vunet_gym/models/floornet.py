@@ -15,6 +15,11 @@ features, upsampled, meet the input itself (frames and twist planes) in two 3x3 
 ``width // 2`` channels at S, so that the map's edges are placed from the pixels rather than
 interpolated (one half-resolution pixel spans 4-5 cm of floor at 0.8 m).
 
+With ``aligned`` (two frames) the previous frame is first resampled into the current view
+through the floor plane by the measured twist (:class:`~vunet_gym.models.ego_motion.
+PreviousViewAligner`): floor pixels then agree between the frames, and anything above the floor
+shows its motion parallax.
+
 With ``people`` the head has a second set of ``steps`` maps: the pixels whose floor lies in a
 person's disc (k periods ahead, as the floor maps). The forward pass returns the logits of
 "floor and no person there", ``sigmoid(floor) * (1 - sigmoid(person))``, so every consumer of
@@ -31,6 +36,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from vunet_gym.envs.constants import V_MAX, W_MAX
+from vunet_gym.models.ego_motion import PreviousViewAligner
 
 
 def _block(in_ch: int, out_ch: int, stride: int) -> nn.Sequential:
@@ -58,10 +64,13 @@ class FloorNetModel(nn.Module):
         steps: output maps, 1 (now) or H + 1 (now and 1 .. H periods ahead).
         full_res: decode to S with the input as the last skip (module docstring).
         people: a second set of maps for people's discs (module docstring).
+        aligned: two frames: the previous one resampled into the current view first (module
+            docstring).
     """
 
     def __init__(self, width: int = 16, image_size: int = 128, frames: int = 1,
-                 steps: int = 1, full_res: bool = False, people: bool = False) -> None:
+                 steps: int = 1, full_res: bool = False, people: bool = False,
+                 aligned: bool = False) -> None:
         super().__init__()
         if image_size % 16:
             raise ValueError(f"image_size must be a multiple of 16, got {image_size}")
@@ -74,7 +83,12 @@ class FloorNetModel(nn.Module):
             self.config["full_res"] = True
         if people:
             self.config["people"] = True
+        if aligned and frames != 2:
+            raise ValueError("aligned needs frames=2 (it resamples the previous frame)")
+        if aligned:
+            self.config["aligned"] = True
         self.frames, self.steps, self.people = frames, steps, people
+        self.aligner = PreviousViewAligner(image_size) if aligned else None
         chs = [width, 2 * width, 4 * width, 8 * width]
         in_ch = 3 * frames + (2 if frames > 1 else 0)
         self.down = nn.ModuleList([_block(in_ch, chs[0], 2)] + [
@@ -87,13 +101,14 @@ class FloorNetModel(nn.Module):
 
     def start_from(self, source: FloorNetModel) -> None:
         """Copy ``source``'s weights and BatchNorm statistics into this net, which must match it
-        but for a people head ``source`` lacks: that head's maps then start with zero weights and
-        bias ``PERSON_START_LOGIT``, so the combined maps start as ``source``'s floor maps.
-        ValueError naming what differs."""
+        but for a people head ``source`` lacks (that head's maps then start with zero weights and
+        bias ``PERSON_START_LOGIT``, so the combined maps start as ``source``'s floor maps) and
+        for ``aligned`` (no weights of its own). ValueError naming what differs."""
         mine, theirs = dict(self.config), dict(source.config)
+        mine.pop("aligned", None), theirs.pop("aligned", None)
         if mine.pop("people", False) < theirs.pop("people", False) or mine != theirs:
             raise ValueError(f"cannot start a FloorNet {self.config} from one {source.config}: "
-                             "only a people head may be added")
+                             "only a people head or the alignment may be added")
         state = source.state_dict()
         if self.people and not source.people:
             for key in ("head.weight", "head.bias"):
@@ -120,6 +135,8 @@ class FloorNetModel(nn.Module):
         if self.frames > 1:
             if twist is None:
                 raise ValueError("a two-frame FloorNet needs the measured twist (B, 2)")
+            if self.aligner is not None:
+                x = torch.cat((self.aligner(x[:, :3], twist), x[:, 3:]), dim=1)
             scale = twist.new_tensor([V_MAX, W_MAX])
             planes = (twist / scale)[:, :, None, None].expand(-1, -1, *x.shape[-2:])
             x = torch.cat((x, planes.to(x.dtype)), dim=1)

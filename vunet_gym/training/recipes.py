@@ -251,7 +251,7 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
                 batch_size: int = 80, max_steps_per_epoch: int | None = None, lr: float = 1e-4,
                 bf16: bool | None = None, seed: int = 0, transplant: float = 0.0,
                 edge_weight: float = 0.0, edges: str = "label", full_res: bool = False,
-                footprint_weight: float = 0.0, people_head: bool = False,
+                footprint_weight: float = 0.0, people_head: bool = False, aligned: bool = False,
                 extra_kinds: tuple[str, ...] = (), init_from: str | Path | None = None,
                 aggregate: tuple[str, ...] = (), aggregate_repeat: int = AGGREGATE_REPEAT,
                 miss_repeat: int | None = None,
@@ -271,6 +271,8 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
     pixels (:func:`~vunet_gym.training.loops.footprint_loss`; 0: none); ``people_head``
     (floornet-future): maps of people's discs beside the floor's, trained on the data's people
     positions, which the net's maps combine with the floor's
+    (:class:`~vunet_gym.models.floornet.FloorNetModel`); ``aligned`` (floornet-future): the
+    previous frame resampled into the current view through the floor plane before the net
     (:class:`~vunet_gym.models.floornet.FloorNetModel`); ``extra_kinds`` (floornet-future):
     more data kinds whose every training frame it also trains on (e.g. ``("doorway",)``; the
     validation frames stay those of ``FUTURE_FLOOR_KINDS``, so validation scores compare);
@@ -309,9 +311,10 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
                          f"{aggregate_repeat}, {miss_repeat}")
     if init_from is not None and name not in FUTURE_FLOORNETS:
         raise ValueError(f"init_from applies to {', '.join(FUTURE_FLOORNETS)}, not to {name!r}")
-    if people_head and name not in FUTURE_FLOORNETS:
-        raise ValueError(f"people_head applies to {', '.join(FUTURE_FLOORNETS)}, not to "
-                         f"{name!r}")
+    for option, value in (("people_head", people_head), ("aligned", aligned)):
+        if value and name not in FUTURE_FLOORNETS:
+            raise ValueError(f"{option} applies to {', '.join(FUTURE_FLOORNETS)}, not to "
+                             f"{name!r}")
     if edges == "people" and (name not in FUTURE_FLOORNETS or not edge_weight):
         raise ValueError(f"edges='people' applies to {', '.join(FUTURE_FLOORNETS)} with an "
                          f"edge_weight > 0, not to {name!r} with edge_weight {edge_weight}")
@@ -331,6 +334,8 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
             identity["full_res"] = True
         if people_head:
             identity["people_head"] = True
+        if aligned:
+            identity["aligned"] = True
         if extra_kinds:
             identity["extra_kinds"] = sorted(extra_kinds)
         if init_from is not None:
@@ -387,7 +392,7 @@ def train_model(name: str, data: str, runs: str = "runs", weights_dir: Path | No
             train = train + wrong["false_stop"] * aggregate_repeat + wrong["miss"] * miss_repeat
             train, val = ConcatDataset(train), ConcatDataset(val)
             model = FloorNetModel(width, 128, frames=2, steps=FUTURE_STEPS + 1, full_res=full_res,
-                                  people=people_head)
+                                  people=people_head, aligned=aligned)
             if init_from is not None:
                 model.start_from(FloorNet.from_pretrained(init_from, precision="fp32").model)
             config = FloorNetTrainConfig(**common, near_weight=FUTURE_FLOOR_NEAR_WEIGHT,
