@@ -6,38 +6,50 @@ front of the robot a low box's face is a large uniform patch with no floor aroun
 net reads it as floor, although it read the same box as an obstacle a period or two earlier,
 from further away. The memory keeps the last ``steps`` "now" maps (k = 0) with the odometry
 pose each was seen from; :meth:`FloorMemory.recall` reprojects each into the current view
-through the floor plane (:func:`vunet_gym.models.footprint.warp_floor_map`: a static, flat
-world) and keeps the lowest probability of each pixel, only where the pixel's floor point lies
-within ``reach`` metres of the robot's centre (the near field, where a miss becomes a contact
-within a period or two); elsewhere, and where no remembered view saw the floor, it is 1 (no
-evidence). A person who walked on leaves a trace of at most ``steps`` periods there.
+through the floor plane (as :func:`vunet_gym.models.footprint.warp_floor_map` does, for the
+near pixels only: a static, flat world) and keeps the lowest probability of each pixel, only
+where the pixel's floor point lies within ``reach`` metres of the robot's centre (the near
+field, where a miss becomes a contact within a period or two); elsewhere, and where no
+remembered view saw the floor, it is 1 (no evidence). A person who walked on leaves a trace of
+at most ``steps`` periods there.
+
+A remembered map's evidence may fade with its age a (periods): it recalls
+1 - (1 - p) ``fade`` ** a. Seen from further away a pixel covers more floor, so the soft band at
+a wall's edge (p 0.5-0.9 there), moved into a nearer view, widens into floor the current view
+sees free; fading lets it go sooner, while a box read at p 0.05-0.3 still counts.
 """
 
 from __future__ import annotations
 
 from collections import deque
 
+import cv2
 import numpy as np
 
-from vunet_gym.envs.constants import CONTROL_PERIOD
-from vunet_gym.models.footprint import floor_points, pose_after, relative_pose, warp_floor_map
+from vunet_gym.envs.constants import CAMERA_HEIGHT, CONTROL_PERIOD
+from vunet_gym.envs.lens import project_fisheye
+from vunet_gym.models.footprint import floor_points, from_frame, pose_after, relative_pose
 
 MEMORY_STEPS = 3  # periods a map is remembered (1 s)
 MEMORY_REACH = 0.6  # metres from the robot's centre
+MEMORY_FADE = 0.8  # a remembered map's evidence (1 - p) is scaled by this per period of age
 
 
 class FloorMemory:
     """The last ``steps`` floor maps (S, S) of a view of side ``size`` px, with their poses."""
 
     def __init__(self, size: int, steps: int = MEMORY_STEPS, reach: float = MEMORY_REACH,
-                 dt: float = CONTROL_PERIOD) -> None:
+                 fade: float = MEMORY_FADE, dt: float = CONTROL_PERIOD) -> None:
         if steps < 1:
             raise ValueError(f"memory steps must be >= 1, got {steps}")
         if not reach > 0.0:
             raise ValueError(f"memory reach must be > 0 m, got {reach}")
-        self.size, self.steps, self.reach, self.dt = size, steps, reach, dt
+        if not 0.0 < fade <= 1.0:
+            raise ValueError(f"memory fade must be in (0, 1], got {fade}")
+        self.size, self.steps, self.reach, self.fade, self.dt = size, steps, reach, fade, dt
         points, down = floor_points(size)
         self._near = down & (np.hypot(points[..., 0], points[..., 1]) <= reach)
+        self._points = points[self._near]  # (M, 2) their floor points, robot frame, metres
         self.clear()
 
     def clear(self) -> None:
@@ -62,13 +74,23 @@ class FloorMemory:
         self._pose = self._pose + [c * dx - s * dy, s * dx + c * dy, dyaw]
 
     def recall(self) -> np.ndarray:
-        """(S, S) float32: the lowest remembered floor probability of each pixel of the current
-        view within ``reach``, 1 elsewhere (module docstring)."""
-        out = np.ones((self.size, self.size), np.float32)
-        for floor, pose in self._maps:
+        """(S, S) float32: the lowest faded remembered floor probability of each pixel of the
+        current view within ``reach``, 1 elsewhere (module docstring)."""
+        near = np.ones(len(self._points), np.float32)
+        centre = (self.size - 1) / 2.0
+        for age, (floor, pose) in enumerate(reversed(self._maps), start=1):
             here = relative_pose(pose, self._pose)  # the current pose, in that view's frame
-            np.minimum(out, warp_floor_map(floor, here[None], self.size, unseen=1.0)[0], out=out)
-        return np.where(self._near, out, 1.0).astype(np.float32)
+            px, py = from_frame(self._points, here)  # the near floor, in that view's frame
+            uv = project_fisheye(np.stack([px, py, np.full_like(px, -CAMERA_HEIGHT)], axis=-1),
+                                 self.size).astype(np.float32)
+            seen = cv2.remap(floor, uv[None, :, 0], uv[None, :, 1], cv2.INTER_LINEAR,
+                             borderMode=cv2.BORDER_CONSTANT, borderValue=1.0)[0]
+            inside = np.hypot(uv[:, 0] - centre, uv[:, 1] - centre) <= self.size / 2.0 - 0.5
+            np.minimum(near, 1.0 - (1.0 - np.where(inside, seen, 1.0)) * self.fade**age,
+                       out=near)
+        out = np.ones((self.size, self.size), np.float32)
+        out[self._near] = near
+        return out
 
     def __len__(self) -> int:
         return len(self._maps)

@@ -47,7 +47,7 @@ import numpy as np
 from vunet_gym.envs.constants import CONTROL_PERIOD
 from vunet_gym.models.footprint import FOOTPRINT_MARGIN, LOOKAHEAD, path_masks
 from vunet_gym.shields.base import Entry, PredictionError, Shield
-from vunet_gym.shields.floor_memory import MEMORY_REACH, FloorMemory
+from vunet_gym.shields.floor_memory import MEMORY_FADE, MEMORY_REACH, FloorMemory
 from vunet_gym.shields.vunet_shield import _pretrained
 
 FLOOR_WEIGHTS = {"multipath": "floornet-future-wide", "early_warning": "floornet-future-wide"}
@@ -79,8 +79,14 @@ Static / Pedestrians / Crossing: careful false stops 20.6 / 11.7 / 11.3 % agains
 20.3 % (multi-path) and 4.8 / 3.6 / 4.9 % against 14.6 / 3.7 / 5.1 % (early warning), the same
 reckless charges hitting (9 and 1 of 60)."""
 
-MEMORY_STEPS = 0
-"""Periods the near-field memory keeps a map by default (module docstring); 0 = no memory."""
+FLOOR_MEMORY: dict[str, tuple[int, float, float] | None] = {"multipath": None,
+                                                            "early_warning": None}
+"""The near-field memory of each mode (module docstring), (periods, reach m, fade), or None
+(none), chosen on the tuning pool (60 buildings, 60 episodes per cell). Early warning keeps
+none: 3 periods within 0.6 m cut its reckless misses 8 -> 5 of 180 but stopped the careful
+driver on 3.2 / 4.4 / 4.4 % of its steps (Static / Pedestrians / Crossing, against 1.7 / 2.2 /
+2.5 %), fading at 0.8 per period on 2.8 / 3.3 % (Static / Pedestrians), and 2 periods within
+0.5 m kept the same 8 misses."""
 
 STEER_MARGIN = 0.05
 """Metres added to the disc's radius on the paths the shield steers into (multi-path, until a
@@ -136,8 +142,12 @@ class FloorShield(Shield):
             False scores each row on its own travel plus ``lookahead``.
         steer_margin: multi-path: metres added to the disc's radius on the paths the shield
             steers into, until a hold (``STEER_MARGIN``; module docstring); 0 = the disc.
-        memory_steps: periods the near-field memory keeps a map (module docstring); 0 = none.
-        memory_reach: metres from the robot's centre the memory covers.
+        memory_steps: periods the near-field memory keeps a map (module docstring); 0 = none;
+            None: ``FLOOR_MEMORY`` of ``mode``.
+        memory_reach: metres from the robot's centre the memory covers (None: the mode's, else
+            ``floor_memory.MEMORY_REACH``).
+        memory_fade: a remembered map's evidence (1 - p) is scaled by this per period of age
+            (None: the mode's, else ``floor_memory.MEMORY_FADE``).
     """
 
     def __init__(self, env: gym.Env, mode: str = "multipath",
@@ -145,15 +155,16 @@ class FloorShield(Shield):
                  lookahead: float = LOOKAHEAD,
                  p_min: float | None = None, p_creep: float | None = None,
                  keep_reach: bool = True, steer_margin: float = STEER_MARGIN,
-                 memory_steps: int = MEMORY_STEPS, memory_reach: float = MEMORY_REACH,
-                 **shield_kwargs: Any) -> None:
+                 memory_steps: int | None = None, memory_reach: float | None = None,
+                 memory_fade: float | None = None, **shield_kwargs: Any) -> None:
         gym.utils.RecordConstructorArgs.__init__(self, mode=mode, floornet=floornet,
                                                  weights=weights, lookahead=lookahead,
                                                  p_min=p_min, p_creep=p_creep,
                                                  keep_reach=keep_reach,
                                                  steer_margin=steer_margin,
                                                  memory_steps=memory_steps,
-                                                 memory_reach=memory_reach, **shield_kwargs,
+                                                 memory_reach=memory_reach,
+                                                 memory_fade=memory_fade, **shield_kwargs,
                                                  _disable_deepcopy=True)
         p_min = FLOOR_P_MIN.get(mode, FLOOR_P_MIN["multipath"]) if p_min is None else p_min
         if p_creep is None and FLOOR_P_CREEP.get(mode) is not None:
@@ -172,10 +183,14 @@ class FloorShield(Shield):
         if not steer_margin >= 0.0:
             raise ValueError(f"steer_margin must be >= 0 m, got {steer_margin}")
         self.lookahead, self.keep_reach, self.steer_margin = lookahead, keep_reach, steer_margin
-        if memory_steps < 0:
-            raise ValueError(f"memory_steps must be >= 0, got {memory_steps}")
-        self.memory = (FloorMemory(self.floornet.image_size, memory_steps, memory_reach)
-                       if memory_steps else None)
+        steps, reach, fade = FLOOR_MEMORY.get(mode) or (0, MEMORY_REACH, MEMORY_FADE)
+        steps = steps if memory_steps is None else memory_steps
+        if steps < 0:
+            raise ValueError(f"memory_steps must be >= 0, got {steps}")
+        self.memory = (FloorMemory(self.floornet.image_size, steps,
+                                   reach if memory_reach is None else memory_reach,
+                                   fade if memory_fade is None else memory_fade)
+                       if steps else None)
         self._seen: np.ndarray | None = None  # the current view's map "now", once scored
         self._proposed = np.zeros(2)
         self.image_size = self.floornet.image_size

@@ -1,6 +1,6 @@
 """The floor shield's near-field memory: remembered maps move with the robot's odometry, cover
-only the near field, are forgotten after their periods, and keep the shield from driving into
-an obstacle its net stops seeing close up."""
+only the near field, fade and are forgotten after their periods, and keep the shield from
+driving into an obstacle its net stops seeing close up."""
 
 import gymnasium as gym
 import numpy as np
@@ -32,7 +32,7 @@ def floor_with_obstacle(x: float, y: float = 0.0) -> np.ndarray:
 def test_a_remembered_obstacle_stays_where_it_is_on_the_floor():
     """Seen 0.5 m ahead, then 0.3 m/s for a period (0.1 m): 0.4 m ahead now, not 0.5 m; after a
     eighth of a turn left on the spot it lies 45 degrees to the robot's right."""
-    memory = FloorMemory(128, steps=3, reach=0.6)
+    memory = FloorMemory(128, steps=3, reach=0.6, fade=1.0)
     memory.remember(floor_with_obstacle(0.5), np.array([0.3, 0.0]))
     here = memory.recall()
     assert here.shape == (128, 128) and here.dtype == np.float32 and len(memory) == 1
@@ -44,12 +44,17 @@ def test_a_remembered_obstacle_stays_where_it_is_on_the_floor():
 
 
 def test_the_memory_covers_the_near_field_and_forgets_after_its_periods():
-    near, wide = FloorMemory(128, steps=2, reach=0.6), FloorMemory(128, steps=2, reach=1.5)
-    for memory in (near, wide):
+    near = FloorMemory(128, steps=2, reach=0.6, fade=1.0)
+    wide = FloorMemory(128, steps=2, reach=1.5, fade=1.0)
+    faded = FloorMemory(128, steps=2, reach=1.5, fade=0.5)
+    for memory in (near, wide, faded):
         memory.remember(floor_with_obstacle(1.0), np.zeros(2))
     assert near.recall()[pixel(1.0)] == 1.0 and wide.recall()[pixel(1.0)] == 0.0
-    wide.remember(np.ones((128, 128)), np.zeros(2))
+    assert faded.recall()[pixel(1.0)] == pytest.approx(0.5)  # 1 - (1 - 0) 0.5 ** 1
+    for memory in (wide, faded):
+        memory.remember(np.ones((128, 128)), np.zeros(2))
     assert wide.recall()[pixel(1.0)] == 0.0  # still one of the last two maps
+    assert faded.recall()[pixel(1.0)] == pytest.approx(0.75)  # two periods old
     wide.remember(np.ones((128, 128)), np.zeros(2))
     assert wide.recall()[pixel(1.0)] == 1.0 and len(wide) == 2  # forgotten
     bad = floor_with_obstacle(0.5)
@@ -63,6 +68,8 @@ def test_the_memory_covers_the_near_field_and_forgets_after_its_periods():
         FloorMemory(128, steps=0)
     with pytest.raises(ValueError, match="reach"):
         FloorMemory(128, reach=0.0)
+    with pytest.raises(ValueError, match="fade"):
+        FloorMemory(128, fade=0.0)
 
 
 class SwitchableFloorNet:
