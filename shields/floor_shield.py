@@ -86,8 +86,8 @@ FLOOR_MEMORY: dict[str, tuple[int, float, float] | None] = {"multipath": (3, 0.6
 within 0.6 m, no fading, cut the reckless driver's misses 4 / 5 / 8 -> 2 / 4 / 2 of 60 (Static
 / Pedestrians / Crossing) for careful false stops of 2.4 / 2.7 / 2.4 % of its steps (0.7 /
 1.3 / 1.0 % without), the fewest misses within 3 %; fading at 0.8 per period: 4 / 4 / 3 at 1.3
-/ 1.8 / 1.4 %. Early warning keeps none: 3 periods within 0.6 m cut its reckless misses 8 -> 5 of 180 but stopped the careful
-driver on 3.2 / 4.4 / 4.4 % of its steps (Static / Pedestrians / Crossing, against 1.7 / 2.2 /
+/ 1.8 / 1.4 %. Early warning keeps none: 3 periods within 0.6 m cut its reckless misses 8 -> 5
+of 180 but stopped the careful driver on 3.2 / 4.4 / 4.4 % of its steps (against 1.7 / 2.2 /
 2.5 %), fading at 0.8 per period on 2.8 / 3.3 % (Static / Pedestrians), and 2 periods within
 0.5 m kept the same 8 misses."""
 
