@@ -214,13 +214,18 @@ class FloorShield(Shield):
         return super().reset(seed=seed, options=options)
 
     def apply(self, verdict: dict[str, Any]):
-        """``Shield.apply``; the near-field memory keeps the view just left and moves on by the
-        new observation's twist."""
+        """``Shield.apply``, then :meth:`remember` the new observation's twist."""
         out = super().apply(verdict)
-        if self.memory is not None:
-            self.memory.remember(self._seen, out[0]["twist"])
-        self._seen = None
+        self.remember(out[0]["twist"])
         return out
+
+    def remember(self, twist: np.ndarray) -> None:
+        """Let the near-field memory keep the view last scored and move on by ``twist`` (2,),
+        the odometry's twist to the next view (``apply`` does it after every step; call it
+        yourself when you score a drive's frames with ``assess(action, obs)`` alone)."""
+        if self.memory is not None:
+            self.memory.remember(self._seen, twist)
+        self._seen = None
 
     def candidates(self, proposed: np.ndarray) -> tuple[tuple[str, ...], np.ndarray]:
         """The base class's rows; remembers ``proposed`` for the slowed rows' reach."""

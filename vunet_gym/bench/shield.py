@@ -197,10 +197,13 @@ def op_profile(shield: Any, frames: list[tuple[dict, np.ndarray]], top: int = 12
 
 def _timed(shield: Any, frames: list[tuple[dict, np.ndarray]], warm: int
            ) -> tuple[list[float], list[dict]]:
-    """Seconds and verdicts of ``shield.assess`` on each of ``frames`` after the first ``warm``
-    (which only warm up)."""
+    """Seconds and verdicts of ``shield.assess`` on each of ``frames`` (consecutive) after the
+    first ``warm`` (which only warm up); a shield with a near-field memory remembers each frame
+    before the next, as it would when driven."""
     times, verdicts = [], []
     for i, (obs, action) in enumerate(frames):
+        if i and hasattr(shield, "remember"):
+            shield.remember(obs["twist"])
         t0 = time.perf_counter()
         verdict = shield.assess(action, obs)
         if i >= warm:
